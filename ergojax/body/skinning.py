@@ -6,10 +6,12 @@ partition of unity by construction:
 
 * domains: each leg below a tilted hip line (0.49H at the back, 0.53H, the hip-joint height, at
   the side, 0.57H at the front; blend half-width 0.05H, wide so a 90° hip flexion spreads over
-  the buttocks), split at the midline; the rest is trunk. The line runs through the joints at
+  the buttocks); the rest is trunk. The line runs through the joints at
   the side so the flank just below and in front of them turns rigidly with the thigh: a lower
   line folds the side of the hip over itself in sitting poses, and the crease is left at the
-  groin, which faces up;
+  groin, which faces up. The legs split at the midline over |x| < 0.02H, widened to 0.05H
+  behind the hip joints from the crotch up (the back of the crotch, where a seat reaches the
+  seam between thighs flexed by different angles);
 * legs: UpLeg | Leg | Foot along the height, blended at the knee (half-width 0.03H) and just
   above the ankle;
 * trunk: Hips | Spine | Spine1 | Spine2 | Spine3 | Neck | Head along the height, blended at the
@@ -68,8 +70,13 @@ def skinning_weights(V: np.ndarray, joints: np.ndarray, stature: float) -> np.nd
 
     fold = H * (0.530 + 0.040 * np.clip(z / (0.05 * H), -1.0, 1.0))
     leg = _step((fold - y) / (0.05 * H))
-    right = _step(-x / (0.02 * H))
-    sides = {"Right": leg * right, "Left": leg * (1.0 - right)}
+    # Behind the hip joints and from the crotch (0.47H) up, the two thighs share the seam
+    # between them over a wider band: in crossed legs one thigh is flexed ~30° more than the
+    # other and a narrow blend folds the back of the crotch just above the seat. Below the
+    # crotch the inner thighs (|x| >= 0.012H) and in front the groin keep the narrow blend.
+    behind_crotch = _step((y - 0.47 * H) / (0.02 * H)) * (1.0 - _step(z / (0.02 * H)))
+    right_leg = _step(-x / ((0.02 + 0.03 * behind_crotch) * H))
+    sides = {"Right": leg * right_leg, "Left": leg * (1.0 - right_leg)}
     trunk = 1.0 - leg
 
     spine_names = ["Hips", "Spine", "Spine1", "Spine2", "Spine3", "Neck", "Head"]
@@ -104,6 +111,7 @@ def skinning_weights(V: np.ndarray, joints: np.ndarray, stature: float) -> np.nd
     arm_share = arm_zone * (1.0 - arm[:, 0])
     for i, name in enumerate(spine_names):
         W[:, idx(name)] += trunk * (1.0 - arm_share) * spine[:, i]
+    right = _step(-x / (0.02 * H))
     for side, share in (("Right", right), ("Left", 1.0 - right)):
         for i, name in enumerate(["Shoulder", "Arm", "ForeArm", "Hand"]):
             W[:, idx(side + name)] += trunk * arm_zone * share * arm[:, i + 1]

@@ -65,19 +65,9 @@ def test_upright_sitting_is_a_plausible_seated_configuration(body):
 
 
 PRESETS = ("male 50", "female 5", "male 95")
-# The seam between the thighs folds (65-75°) just above the seat when a small or heavy body
-# crosses its legs: a linear-blend-skinning limit this pose library does not get around.
-_SEAM_FOLDS = pytest.mark.xfail(strict=True, reason="crotch seam folds with crossed legs")
-SEAT_CASES = [
-    pytest.param(preset, name, marks=_SEAM_FOLDS)
-    if (name == "crossed_legs" and preset != "male 50")
-    else (preset, name)
-    for preset in PRESETS
-    for name in SITTING
-]
 
 
-@pytest.mark.parametrize(("preset", "name"), SEAT_CASES)
+@pytest.mark.parametrize(("preset", "name"), [(p, n) for p in PRESETS for n in SITTING])
 def test_seat_region_is_smooth_and_free_of_self_intersection(bodies, preset, name):
     """The buttocks, the thigh undersides and the sides of the hips stay clean.
 

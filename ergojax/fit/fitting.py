@@ -66,6 +66,12 @@ CONTACT_BAND = 0.1  # metres
 #: re-associated constraint of eq. 3.1 still holds (one plane leaves mm-deep violations in
 #: the creases of a body, where neighbouring sample planes disagree).
 NEIGHBOUR_PLANES = 4
+#: A sample's closest fine vertex is searched among the patches of this many nearest
+#: bounding boxes first (`_closest_fine`).
+CANDIDATE_PATCHES = 8
+#: Up to this fraction of the samples the box bound does not settle are searched by brute
+#: force one by one; more, and all are.
+FALLBACK_FRACTION = 0.125
 
 
 class PatchStencils(eqx.Module):
@@ -143,6 +149,8 @@ class FitProblem(eqx.Module):
 
     Attributes:
         subdivision: S̄ as a dense matrix [VV, V] (``V^s = S̄ V*``, A.1).
+        subdivision_rows: S̄ row by row (its ≤ 16 entries per fine vertex at regular
+            patches), for the products with the non-penetration rows.
         patches: S̄ grouped by control quad (`PatchStencils`), for the Gram matrices.
         fine_quads: quads of the subdivided mesh [QQ, 4].
         laplacian: the cotangent Laplace–Beltrami operator M⁻¹L of the initial control mesh
@@ -163,6 +171,7 @@ class FitProblem(eqx.Module):
     """
 
     subdivision: Float[Array, "VV V"]
+    subdivision_rows: SparseOperator
     patches: PatchStencils
     fine_quads: Int[Array, "QQ 4"]
     laplacian: Float[Array, "V V"]
@@ -381,6 +390,7 @@ def fit_problem(
     _check_sides(fine_V, np.asarray(vertex_normals(jnp.asarray(fine_V), fine_quads)), scenario)
     return FitProblem(
         subdivision=jnp.asarray(S.toarray(), dtype),
+        subdivision_rows=SparseOperator.from_scipy(S, dtype=dtype),
         patches=PatchStencils.from_subdivision(S, fine_quads, quads.shape[0], dtype),
         fine_quads=jnp.asarray(fine_quads, jnp.int32),
         laplacian=jnp.asarray(laplacian, dtype),
@@ -800,12 +810,59 @@ def _body_planes(problem: FitProblem, fine, closest) -> tuple[Int[Array, " VV"],
 
 
 def _closest_fine(problem: FitProblem, fine: Float[Array, "VV 3"]) -> Int[Array, " K"]:
-    """Each sample's closest fine vertex (Algorithm 3.1, step 2), chunked brute force.
+    """Each sample's closest fine vertex (Algorithm 3.1, step 2), exact.
 
-    A k-d tree callback here crashed the process (segmentation fault) on a synthesised seat
-    (``seat_pipeline``'s fit) while the one in `_body_planes` does not; not understood yet.
+    The fine vertices are grouped by control patch (``problem.patches.members``). A sample
+    searches the fine vertices of the `CANDIDATE_PATCHES` patches whose bounding boxes are
+    nearest to it; the distance to the next box bounds every vertex left out, so a match no
+    farther than that bound is the closest vertex. The few samples without such a proof are
+    searched by brute force (`closest_vertices`; all of them if more than a
+    `FALLBACK_FRACTION` fail). A host k-d tree here crashed the process (segmentation fault)
+    on a synthesised seat (``seat_pipeline``'s fit); this stays inside XLA.
     """
-    return closest_vertices(problem.samples, fine)[0]
+    samples = problem.samples
+    members = problem.patches.members
+    n_fine = fine.shape[0]
+    n_patches = members.shape[0]
+    valid = members < n_fine
+    points = fine[jnp.minimum(members, n_fine - 1)]  # [P, F, 3]
+    low = jnp.min(jnp.where(valid[..., None], points, jnp.inf), axis=1)
+    high = jnp.max(jnp.where(valid[..., None], points, -jnp.inf), axis=1)
+    count = min(CANDIDATE_PATCHES, n_patches)
+
+    # Padding far away, so it never wins and needs no mask in the search.
+    far = jnp.where(valid[..., None], points, jnp.asarray(1e30, fine.dtype))
+
+    def search(block):  # [C, 3]
+        gap = jnp.maximum(jnp.maximum(low[None] - block[:, None], 0.0), block[:, None] - high[None])
+        bound, order = jax.lax.top_k(-jnp.sum(gap * gap, axis=2), min(count + 1, n_patches))
+        candidates = order[:, :count]
+        squared = jnp.sum((far[candidates] - block[:, None, None, :]) ** 2, axis=3)
+        squared = squared.reshape(block.shape[0], -1)
+        best = jnp.argmin(squared, axis=1)
+        rows = jnp.arange(block.shape[0])
+        patch = candidates[rows, best // members.shape[1]]
+        index = members[patch, best % members.shape[1]]
+        proven = squared[rows, best] <= (-bound[:, count] if count < n_patches else jnp.inf)
+        return index.astype(jnp.int32), proven
+
+    chunk = min(256, samples.shape[0])
+    n_chunks = -(-samples.shape[0] // chunk)
+    padded = jnp.pad(samples, ((0, n_chunks * chunk - samples.shape[0]), (0, 0)))
+    index, proven = jax.lax.map(search, padded.reshape(n_chunks, chunk, 3))
+    index = index.reshape(-1)[: samples.shape[0]]
+    proven = proven.reshape(-1)[: samples.shape[0]]
+    room = max(1, int(FALLBACK_FRACTION * samples.shape[0]))
+    (unproven,) = jnp.nonzero(~proven, size=room, fill_value=0)
+
+    def few():
+        found = closest_vertices(samples[unproven], fine)[0]
+        return index.at[unproven].set(jnp.where(proven[unproven], index[unproven], found))
+
+    def every():
+        return closest_vertices(samples, fine)[0]
+
+    return jax.lax.cond(jnp.sum(~proven) > room, every, few)
 
 
 def _energy(problem, X, lin: Linearisation, tau, rho, sigma) -> Float[Array, ""]:
@@ -841,7 +898,32 @@ def _step(
         max_iterations=settings.qp_iterations,
         weighted_gram=partial(_constraint_gram, problem, lin),
         initial=initial,
+        products=_constraint_products(problem, lin),
     )
+
+
+def _constraint_products(problem: FitProblem, lin: Linearisation):
+    """``x ↦ G x`` and ``z ↦ Gᵀ z`` of the non-penetration rows of `linearised_qp`.
+
+    Row r is ``n̂_r ⊗ S̄_f`` (f = ``lin.rows[r]``) with the fixed vertices' columns zeroed: a
+    gather of S̄_f's few control vertices instead of a dense [M, 3V] product.
+    """
+    n = problem.initial.shape[0]
+    columns = problem.subdivision_rows.cols[lin.rows]  # [M, L]
+    weights = problem.subdivision_rows.values[lin.rows]
+    normals = jnp.where(lin.active[:, None], lin.plane_normals, 0.0)
+    free = jnp.tile(problem.free, 3)
+
+    def times(x):
+        X = _control(free * x, n)
+        return jnp.sum(normals * jnp.einsum("ml,mlc->mc", weights, X[columns]), axis=1)
+
+    def transpose_times(z):
+        terms = weights[:, :, None] * (z[:, None] * normals)[:, None, :]
+        X = jnp.zeros((n, 3), z.dtype).at[columns].add(terms)
+        return free * X.T.reshape(3 * n)
+
+    return times, transpose_times
 
 
 def _constraint_gram(problem: FitProblem, lin: Linearisation, d: Float[Array, " K"]):

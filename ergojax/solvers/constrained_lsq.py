@@ -86,6 +86,7 @@ def inequality_qp(
     max_iterations: int = 60,
     weighted_gram: Callable[[Float[Array, " m"]], Float[Array, "n n"]] | None = None,
     initial: tuple[Float[Array, " n"], Float[Array, " m"], Float[Array, " m"]] | None = None,
+    products: tuple[Callable[[Float[Array, " n"]], Float[Array, " m"]], Callable] | None = None,
 ) -> ConstrainedLSQResult:
     """Minimise ``½ xᵀPx + qᵀx`` subject to ``G x ≥ h`` with a primal–dual interior-point method.
 
@@ -104,6 +105,9 @@ def inequality_qp(
         weighted_gram: ``d ↦ Gᵀ diag(d) G`` [n, n] computed from the structure of ``G`` (the
             cost of every iteration; e.g. rows that are Kronecker products of sparse stencils);
             default the dense product, m n² per iteration.
+        products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (six of each
+            per iteration; for sparse rows far cheaper than the dense m × n products, which
+            are the default). The derivative and the returned residuals use ``G`` itself.
         initial: a start ``(x, s, z)`` with ``s, z > 0``, e.g. the ``x``, ``slack`` and
             ``multipliers`` of an earlier solve of the same or a nearby problem: a start that
             already meets the tolerances costs no iteration. Default Mehrotra's start.
@@ -137,7 +141,12 @@ def inequality_qp(
             return _weighted_gram(G0, d)
         return jax.lax.stop_gradient(weighted_gram(d))
 
-    state = _interior_point(P0, q0, G0, h0, tol, max_iterations, gram, start)
+    if products is None:
+        products = (lambda x: G0 @ x, lambda z: G0.T @ z)
+    else:
+        products = tuple(lambda v, f=f: jax.lax.stop_gradient(f(v)) for f in products)
+    scale_G = 1.0 + jnp.max(jnp.abs(G0), initial=0.0)
+    state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, gram, start)
     x = _implicit_solution(P, q, G, h, state.x, state.z, state.s)
     slack = G @ x - h
     z = state.z
@@ -222,10 +231,11 @@ def _max_step(v: Float[Array, " m"], dv: Float[Array, " m"]) -> Float[Array, ""]
     return jnp.minimum(1.0, jnp.min(ratios, initial=jnp.inf))
 
 
-def _initial_point(P, q, G, h, gram):
+def _initial_point(P, q, h, products, gram):
     """Mehrotra-style start: the penalty solution, shifted into the positive orthant."""
-    x = cho_solve(cho_factor(P + gram(jnp.ones_like(h))), G.T @ h - q)
-    s = G @ x - h
+    G_times, G_transpose_times = products
+    x = cho_solve(cho_factor(P + gram(jnp.ones_like(h))), G_transpose_times(h) - q)
+    s = G_times(x) - h
     z = -s
     one = jnp.ones((), dtype=q.dtype)
 
@@ -236,8 +246,11 @@ def _initial_point(P, q, G, h, gram):
     return x, shift(s), shift(z)
 
 
-def _interior_point(P, q, G, h, tol: float, max_iterations: int, gram, initial) -> _State:
-    m = G.shape[0]
+def _interior_point(
+    P, q, h, products, scale_G, tol: float, max_iterations: int, gram, initial
+) -> _State:
+    m = h.shape[0]
+    G_times, G_transpose_times = products
     scale_q = 1.0 + jnp.max(jnp.abs(q), initial=0.0)
     scale_h = 1.0 + jnp.max(jnp.abs(h), initial=0.0)
 
@@ -245,8 +258,8 @@ def _interior_point(P, q, G, h, tol: float, max_iterations: int, gram, initial) 
     # residuals are computed once per iterate and kept in the state (four more products go
     # into the two Newton solves).
     def point(x, s, z, iteration, status):
-        r_dual = P @ x + q - G.T @ z
-        r_primal = G @ x - s - h
+        r_dual = P @ x + q - G_transpose_times(z)
+        r_primal = G_times(x) - s - h
         return _State(x, s, z, r_dual, r_primal, iteration, status)
 
     def converged(state):
@@ -258,8 +271,6 @@ def _interior_point(P, q, G, h, tol: float, max_iterations: int, gram, initial) 
             & (jnp.max(jnp.abs(r_primal), initial=0.0) <= tol * scale_h)
             & (gap <= tol * (1.0 + jnp.abs(objective)))
         )
-
-    scale_G = 1.0 + jnp.max(jnp.abs(G), initial=0.0)
 
     def infeasible(state):
         # Farkas: z ≥ 0 with Gᵀz = 0 and hᵀz > 0 proves Gx ≥ h empty; the multipliers of an
@@ -278,9 +289,9 @@ def _interior_point(P, q, G, h, tol: float, max_iterations: int, gram, initial) 
         factor = cho_factor(P + gram(z / s))
 
         def newton(r_complementarity):
-            rhs = -r_dual + G.T @ ((r_complementarity - z * r_primal) / s)
+            rhs = -r_dual + G_transpose_times((r_complementarity - z * r_primal) / s)
             dx = cho_solve(factor, rhs)
-            ds = G @ dx + r_primal
+            ds = G_times(dx) + r_primal
             dz = (r_complementarity - z * ds) / s
             return dx, ds, dz
 
@@ -313,7 +324,7 @@ def _interior_point(P, q, G, h, tol: float, max_iterations: int, gram, initial) 
             (new.iteration, status.astype(state.status.dtype)),
         )
 
-    x, s, z = _initial_point(P, q, G, h, gram) if initial is None else initial
+    x, s, z = _initial_point(P, q, h, products, gram) if initial is None else initial
     start = point(x, s, z, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
     start = eqx.tree_at(
         lambda st: st.status,

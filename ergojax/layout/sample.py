@@ -137,14 +137,29 @@ class Samples(eqx.Module):
 def nucleus_sample(
     key: PRNGKeyArray, logits: Float[Array, "B V"], top_p: float
 ) -> Int[Array, " B"]:
-    """Top-p sampling: draw from the smallest set of tokens whose probability reaches ``top_p``."""
-    probs = jax.nn.softmax(logits, axis=-1)
-    ordered = -jnp.sort(-probs, axis=-1)
-    before = jnp.cumsum(ordered, axis=-1) - ordered
-    kept = jnp.where(before < top_p, ordered, jnp.inf)
-    smallest = jnp.min(kept, axis=-1, keepdims=True)
-    logits = jnp.where(probs >= smallest, logits, -jnp.inf)
-    return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
+    """Top-p sampling: draw from the smallest set of tokens whose probability reaches ``top_p``.
+
+    A token is in the set when the tokens more probable than it hold less than ``top_p``. The
+    smallest kept probability is found without sorting, by bisection on the bits of a float32
+    threshold (31 halvings pin it exactly: positive floats order like their bit patterns), and
+    the token is drawn by inverting the kept tokens' cumulative mass at one uniform per row.
+    """
+    probs = jax.nn.softmax(logits.astype(jnp.float32), axis=-1)
+
+    def halve(_, bounds):
+        low, high = bounds  # the mass above float(high) is below top_p, above float(low) not
+        mid = low + (high - low) // 2
+        above = jnp.where(probs > jax.lax.bitcast_convert_type(mid, jnp.float32)[:, None], probs, 0)
+        fits = jnp.sum(above, axis=-1) < top_p
+        return jnp.where(fits, low, mid), jnp.where(fits, mid, high)
+
+    rows = logits.shape[0]
+    bounds = (jnp.full(rows, -1, jnp.int32), jnp.full(rows, 0x3F800000, jnp.int32))  # (-, 1.0)
+    _, high = jax.lax.fori_loop(0, 31, halve, bounds)
+    smallest = jax.lax.bitcast_convert_type(high, jnp.float32)[:, None]
+    mass = jnp.cumsum(jnp.where(probs >= smallest, probs, 0), axis=-1)
+    u = jax.random.uniform(key, (rows, 1), jnp.float32)
+    return jnp.argmax(mass > u * mass[:, -1:], axis=-1).astype(jnp.int32)
 
 
 def _object_boxes(tokens, quantizer: Quantizer, max_objects: int):

@@ -24,6 +24,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from ergojax.body import POSE_SIZE, Body, pose_bounds, pose_vector
 from ergojax.errors import ErgoJaxError, NameLookupError, RangeError, ShapeError
 from ergojax.ik.jacobians import point_moments, pose_normal_equations
+from ergojax.ik.nearest import nearest_vertices
 from ergojax.ik.residuals import (
     Correspondence,
     EnergyWeights,
@@ -35,7 +36,7 @@ from ergojax.ik.residuals import (
     relaxation_residual,
 )
 from ergojax.ik.skin import sparse_skin
-from ergojax.mesh import check_mesh, closest_vertices, vertex_normals
+from ergojax.mesh import check_mesh, vertex_normals
 from ergojax.solvers import BoundedLM, LMStatus, bounded_least_squares
 
 JACOBIANS = ("analytic", "autodiff")
@@ -123,7 +124,7 @@ def _rematched(problem, index, surface_vertices, surface_normals):
 def _evaluate(pose, problem, surface_vertices, surface_normals) -> _Evaluation:
     """Energy terms and distances at ``pose``, closest points recomputed there."""
     vertices = posed_support(pose, problem)
-    index, distance = closest_vertices(vertices, surface_vertices)
+    index, distance = nearest_vertices(vertices, surface_vertices)
     match = _match(index, problem, surface_vertices, surface_normals)
     terms = energy_terms(vertices, pose, problem.initial_pose, match, problem.weights)
     return _Evaluation(
@@ -170,7 +171,7 @@ def _lift_residual(translation, args):
 @eqx.filter_jit
 def _start_distances(problem, surface_vertices) -> Float[Array, " m"]:
     """Distance of each supportable vertex to its closest surface vertex, at the start pose."""
-    return closest_vertices(posed_support(problem.initial_pose, problem), surface_vertices)[1]
+    return nearest_vertices(posed_support(problem.initial_pose, problem), surface_vertices)[1]
 
 
 @eqx.filter_jit
@@ -289,7 +290,7 @@ def relax_pose(
     b: float = 10.0,
     bounds: tuple[Float[ArrayLike, " 66"], Float[ArrayLike, " 66"]] | None = None,
     jacobian: str = "analytic",
-    outer_iterations: int = 8,
+    outer_iterations: int = 12,
     energy_tolerance: float = 3e-3,
     reach: float = 0.3,
     min_support: float = 1e-3,
@@ -334,7 +335,12 @@ def relax_pose(
         point_norm: solve with E^dp as the m norms of sec. 3.5 instead of the 3m coordinates
             r_i (v_i − v^s_i); same energy, the default converges in fewer steps
             (``ergojax.ik.residuals``).
-        solver: inner solver settings; default ``BoundedLM(max_steps=40)``.
+        solver: inner solver settings; default ``BoundedLM(max_steps=40, ftol=1e-4,
+            scaling="levenberg")``: a solve stops (``LMStatus.COST``) once an accepted step
+            lowers the energy of its closest points by less than 0.01 %: finishing it more
+            tightly is wasted, since the next closest points change the problem (half the
+            steps of ``ftol=1e-12`` for an energy 0.4 % higher on the benchmark scene).
+            Levenberg's damping: Marquardt's barely damps joints that barely move the residual.
         lift_steps: most steps of the root-translation solve that moves the start rigidly
             before the loop (on the start's closest points, translation bounds honoured); 0
             starts the loop at θ⁰. The lift only changes where the loop starts: the result is
@@ -401,7 +407,7 @@ def relax_pose(
     problem = _problem(
         body, chosen, magnitudes, problem.initial_pose, energy_weights, bool(point_norm)
     )
-    solver = BoundedLM(max_steps=40, scaling="levenberg") if solver is None else solver
+    solver = BoundedLM(max_steps=40, ftol=1e-4, scaling="levenberg") if solver is None else solver
     state, before, after, converged, lift_count = _relax(
         problem,
         surface_V,

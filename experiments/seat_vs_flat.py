@@ -5,7 +5,8 @@ For every built-in sitting pose (or ``--poses``): synthesise + optimise the cont
 supported parts; score both with `comfort_metrics` (average distance over the same supported
 body vertices). Writes ``runs/seat_vs_flat/`` (table.md, table.json after every pose, one PNG
 per pose: side views of our control mesh and of both fitted surfaces over the body, body
-vertices coloured by contact pressure — the layout of Fig. 4.13).
+vertices coloured by contact pressure — the layout of Fig. 4.13; one ``<pose>.npz`` with the body,
+both fitted surfaces and their per-vertex contact pressures, for inspecting where the loads sit).
 
     python experiments/seat_vs_flat.py [--poses lounge reclined] [--spacing 0.03]
 """
@@ -104,6 +105,7 @@ def main() -> None:
         for ax, (method, (fit, metrics)) in zip(axes[1:], results.items(), strict=True):
             rows.append({"pose": pose, "method": method,
                          **{k: metrics[k] for k in COLUMNS}, "n_supported": metrics["n_supported"],
+                         "status": metrics["status"],
                          "timings": ours["timings"] if method == "ours" else None})  # fmt: skip
             pressure = np.asarray(metrics["reactions"].pressure)
             ax.scatter(B[:, 2], B[:, 1], s=1, c=pressure, cmap="magma_r", vmin=0,
@@ -115,6 +117,17 @@ def main() -> None:
                 ax.plot(loop[:, 2], loop[:, 1], "b-", lw=0.3)
             ax.set_title(f"{pose}: {method}, fitted; body coloured by pressure")
             ax.set_aspect("equal")
+        np.savez_compressed(
+            out / f"{pose}.npz", body_vertices=B, body_faces=np.asarray(posed.faces),
+            body_normals=np.asarray(posed.normals), body_areas=np.asarray(posed.areas),
+            body_weights=np.asarray(posed.weights), supported=np.asarray(ours["supported"]),
+            control_vertices=control_V, control_quads=control_Q,
+            **{f"{method}_{name}": np.asarray(value) for method, (fit, metrics) in results.items()
+               for name, value in (("vertices", fit.fine_vertices), ("quads", fit.fine_quads),
+                                   ("pressure", metrics["reactions"].pressure),
+                                   ("normal_force", metrics["reactions"].normal_force),
+                                   ("contact", metrics["reactions"].contact))},
+        )  # fmt: skip
         fig.savefig(out / f"{pose}.png", dpi=90)
         plt.close(fig)
         write_table(rows, out)

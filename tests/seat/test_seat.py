@@ -14,6 +14,7 @@ from ergojax.pressure import reaction_forces
 from ergojax.seat import SynthesisSettings, UnsupportedPoseError, comfort_metrics, synthesize_seat
 from ergojax.seat.armrests import minimal_rectangle
 from ergojax.seat.checks import body_penetration, self_intersections
+from ergojax.seat.metrics import surface_distances
 from ergojax.seat.refine import isotonic_increasing
 
 G = 9.81
@@ -289,6 +290,51 @@ def test_average_distance_is_over_the_supported_vertices():
     closest = np.linalg.norm(V[:, None] - surface[None], axis=2).min(1)
     np.testing.assert_allclose(metrics["avg_distance"], closest[supported].mean(), rtol=1e-12)
     assert metrics["n_supported"] == 4  # the contact set: the row over the surface
+
+
+def test_contact_is_by_distance_to_the_faces_not_to_the_vertices():
+    # One 2 m quad 1 cm under the patch: every body vertex rests on it, yet its corners are
+    # about 1.4 m away (a closest-vertex contact set would be empty). The average distance
+    # stays the closest-vertex one of table 4.1.
+    posed = _flat_body()
+    quad = np.array([[-1.0, 0.0, -1.0], [-1.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 0.0, -1.0]])
+    metrics = comfort_metrics(posed, quad, np.array([[0, 1, 2, 3]]), lam=float("inf"))
+    assert metrics["n_supported"] == 16 and np.asarray(metrics["reactions"].contact).all()
+    V = np.asarray(posed.vertices)
+    closest = np.linalg.norm(V[:, None] - quad[None], axis=2).min(1)
+    np.testing.assert_allclose(metrics["avg_distance"], closest.mean(), rtol=1e-12)
+    np.testing.assert_allclose(metrics["avg_pressure"], 10.0 * G / (16 * 0.05**2), rtol=1e-4)
+
+
+def test_surface_distances_match_dense_sampling():
+    # Random points and triangles (one degenerate: collinear corners) and a quad, against the
+    # minimum over a dense barycentric sampling of every face (an upper bound within the
+    # sampling step of the exact distance) and against hand values for the unit square.
+    rng = np.random.default_rng(3)
+    V = rng.uniform(-0.1, 0.1, (12, 3))
+    V[11] = 0.5 * (V[9] + V[10])
+    F = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8], [9, 10, 11]])
+    points = rng.uniform(-0.15, 0.15, (100, 3))
+    k = 100
+    u, v = np.meshgrid(np.arange(k + 1) / k, np.arange(k + 1) / k)
+    inside = u + v <= 1
+    u, v = u[inside], v[inside]
+    samples = (
+        V[F[:, 0], None] * (1 - u - v)[None, :, None]
+        + V[F[:, 1], None] * u[None, :, None]
+        + V[F[:, 2], None] * v[None, :, None]
+    ).reshape(-1, 3)
+    sampled = np.linalg.norm(points[:, None] - samples[None], axis=2).min(1)
+    exact = surface_distances(points, V, F, within=1.0)
+    step = np.linalg.norm(V[F] - V[np.roll(F, 1, 1)], axis=2).max() / k
+    assert np.all(exact <= sampled + 1e-12)
+    np.testing.assert_allclose(exact, sampled, atol=step)
+    square = np.array([[0.0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]])
+    probes = np.array([[0.3, 0.02, 0.6], [0.5, -0.07, 0.5], [1.02, 0.0, 0.5], [-0.03, 0.0, -0.04]])
+    probes = np.concatenate([probes, [[0.5, 0.5, 0.5]]])
+    got = surface_distances(probes, square, np.array([[0, 1, 2, 3]]), within=0.1)
+    np.testing.assert_allclose(got[:4], [0.02, 0.07, 0.02, 0.05], rtol=1e-12)
+    assert got[4] > 0.1  # beyond ``within``: only known to be farther
 
 
 def test_comfort_metrics_without_contact_raise():

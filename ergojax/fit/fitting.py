@@ -103,13 +103,19 @@ class PatchStencils(eqx.Module):
         """
         S = sp.csr_matrix(S)
         children = fine_quads.reshape(n_quads, -1)
-        owner = np.full(S.shape[0], -1)
-        members = []
-        for patch in children:
-            vertices = np.unique(patch)
-            mine = vertices[owner[vertices] < 0]
-            owner[mine] = len(members)
-            members.append(mine)
+        # A vertex on a patch border goes to the patch of its owners with the fewest
+        # members so far: the padded width F (the cost of every Gram matrix) stays near the
+        # mean instead of the full patch of the first owner.
+        patches_of = [[] for _ in range(S.shape[0])]
+        for p, patch in enumerate(children):
+            for v in np.unique(patch):
+                patches_of[v].append(p)
+        sizes = np.zeros(n_quads, np.int64)
+        owner = np.empty(S.shape[0], np.int64)
+        for v in sorted(range(S.shape[0]), key=lambda v: len(patches_of[v])):
+            owner[v] = min(patches_of[v], key=lambda p: sizes[p])
+            sizes[owner[v]] += 1
+        members = [np.flatnonzero(owner == p) for p in range(n_quads)]
         columns = [np.unique(S[m].indices) for m in members]
         F, L = max(map(len, members)), max(map(len, columns))
         member_array = np.full((n_quads, F), S.shape[0])
@@ -133,15 +139,25 @@ def stencil_gram(
 
     Entry ``(a·V + i, b·V + j)`` is ``Σ_f W_f[a, b] S̄[f, i] S̄[f, j]``: the data term of E^sds
     (``W_f`` the ρ-weighted blend of the samples matched to f) and ``Gᵀ diag(d) G`` of the
-    non-penetration rows ``n̂ ⊗ S̄_f`` (``W_f = Σ d n̂ n̂ᵀ``) alike.
+    non-penetration rows ``n̂ ⊗ S̄_f`` (``W_f = Σ d n̂ n̂ᵀ``) alike. ``W_f`` must be symmetric.
     """
     padded = jnp.concatenate([weights, jnp.zeros((1, 3, 3), weights.dtype)])[patches.members]
     B = patches.stencils
-    local = jnp.einsum("pfl,pfabm->palbm", B, padded[..., None] * B[:, :, None, None, :])
-    rows = jnp.arange(3, dtype=patches.columns.dtype)[None, :, None] * n_control
-    rows = rows + patches.columns[:, None, :]  # [P, 3, L]
-    gram = jnp.zeros((3 * n_control, 3 * n_control), weights.dtype)
-    return gram.at[rows[:, :, :, None, None], rows[:, None, None, :, :]].add(local)
+    n_patches, width, n_columns = B.shape
+    # The Gram matrix is symmetric: the blocks (a, b) with a ≤ b are computed, as one batched
+    # product per patch, and the rest is their transpose (the diagonal blocks are halved).
+    first, second = np.triu_indices(3)
+    scale = np.where(first == second, 0.5, 1.0)
+    right = (padded[:, :, first, second] * scale[None, None, :])[..., None] * B[:, :, None, :]
+    right = jax.lax.optimization_barrier(right.reshape(n_patches, width, -1))
+    local = jax.lax.dot_general(B, right, (((1,), (1,)), ((0,), (0,))))  # [P, L, 6 L]
+    local = local.reshape(n_patches, n_columns, first.size, n_columns)
+    offsets = jnp.asarray(np.stack([first, second]) * n_control, patches.columns.dtype)
+    rows = patches.columns[:, :, None] + offsets[0][None, None, :]  # [P, L, 6]
+    cols = patches.columns[:, None, :] + offsets[1][None, :, None]  # [P, 6, L]
+    upper = jnp.zeros((3 * n_control, 3 * n_control), weights.dtype)
+    upper = upper.at[rows[:, :, :, None], cols[:, None, :, :]].add(local)
+    return upper + upper.T
 
 
 class FitProblem(eqx.Module):

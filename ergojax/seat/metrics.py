@@ -18,14 +18,12 @@ vertices).
 """
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 from scipy.spatial import cKDTree
 
 from ergojax.body.types import PosedBody
 from ergojax.errors import RangeError, ShapeError
-from ergojax.mesh import closest_vertices
 from ergojax.pressure import reaction_forces, supportable
 
 _jit_reactions = jax.jit(reaction_forces, static_argnames=("lam", "mu"))
@@ -132,7 +130,7 @@ def comfort_metrics(
         ShapeError: malformed surface arrays.
         RangeError: no body vertex lies within ``contact_distance`` of the surface.
     """
-    surface_V = jnp.asarray(surface_V)
+    surface_V = np.asarray(surface_V)
     surface_F = np.asarray(surface_F)
     if surface_V.ndim != 2 or surface_V.shape[1] != 3 or surface_V.shape[0] == 0:
         raise ShapeError(f"surface_V must be [S, 3] with S > 0, got {tuple(surface_V.shape)}.")
@@ -149,12 +147,12 @@ def comfort_metrics(
         raise ShapeError(
             f"supported must be a boolean mask of the {n} body vertices with at least one True."
         )
-    _, distance = closest_vertices(posed.vertices, surface_V.astype(posed.vertices.dtype))
-    distance = np.asarray(distance)
-    gap = surface_distances(
-        np.asarray(posed.vertices), np.asarray(surface_V), surface_F, within=contact_distance
-    )
-    contact = (gap < contact_distance) & supportable(normals)
+    body_V, surface_V = np.asarray(posed.vertices), np.asarray(surface_V, np.float64)
+    distance, _ = cKDTree(surface_V).query(body_V)  # to the closest surface vertex
+    down = supportable(normals)
+    gap = np.full(n, np.inf)
+    gap[down] = surface_distances(body_V[down], surface_V, surface_F, within=contact_distance)
+    contact = gap < contact_distance
     n_supported = int(contact.sum())
     if n_supported == 0:
         raise RangeError(

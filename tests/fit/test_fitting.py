@@ -24,6 +24,7 @@ from ergojax.fit import (
     flat_patch,
     solve_fit,
 )
+from ergojax.fit.fitting import _closest_fine
 from ergojax.solvers import QPStatus
 
 LEVELS = 2
@@ -118,6 +119,20 @@ def test_flat_patch_converges_to_flat_bottomed_target():
     np.testing.assert_allclose(result.fine_vertices[:, 1], FLAT_HEIGHT, atol=PENETRATION_TOLERANCE)
     np.testing.assert_allclose(np.abs(result.limit_normals[:, 1]), 1.0, atol=1e-6)
     assert result.penetrating_samples == 0
+
+
+def test_closest_fine_vertices_match_a_kd_tree():
+    # The patch-box search of `_closest_fine` against an exact k-d tree, on a crumpled
+    # surface (samples near and far, boxes overlapping) where its bound often fails.
+    problem = fit_problem(PATCH_V, PATCH_Q, sphere_target(), levels=LEVELS)
+    rng = np.random.default_rng(0)
+    for scale in (0.0, 0.02, 0.2):
+        X = problem.initial + scale * rng.standard_normal(problem.initial.shape)
+        fine = problem.subdivision @ X
+        found = np.asarray(jax.jit(_closest_fine)(problem, fine))
+        distance, _ = cKDTree(np.asarray(fine)).query(np.asarray(problem.samples))
+        mine = np.linalg.norm(np.asarray(problem.samples - fine[found]), axis=1)
+        np.testing.assert_allclose(mine, distance, rtol=0, atol=1e-12)
 
 
 def test_energy_never_increases_and_falls(sphere_fit):

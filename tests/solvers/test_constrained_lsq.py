@@ -134,3 +134,24 @@ def test_bad_shapes_raise():
         constrained_lsq(A, b[:-1], G, h)
     with pytest.raises(ShapeError, match="dtype"):
         inequality_qp(jnp.eye(2), jnp.zeros(2), jnp.eye(2, dtype=jnp.float32), jnp.zeros(2))
+
+
+def test_structured_products_give_the_dense_solution():
+    # `products` replaces the dense products with G inside the iterations: the same iterates.
+    A, b, G, h = (jnp.asarray(a) for a in _random_problem(3, offset=-0.5))
+    P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
+    dense = inequality_qp(P, q, G, h)
+    # The products as a gather and a segment sum over G's entries, not G @ x.
+    row, col = np.nonzero(np.ones(G.shape))
+    values = G[row, col]
+
+    def times(x):
+        return jax.ops.segment_sum(values * x[col], row, G.shape[0])
+
+    def transpose_times(z):
+        return jax.ops.segment_sum(values * z[row], col, G.shape[1])
+
+    structured = inequality_qp(P, q, G, h, products=(times, transpose_times))
+    assert structured.status == QPStatus.SOLVED
+    assert int(structured.iterations) == int(dense.iterations)
+    np.testing.assert_allclose(structured.x, dense.x, rtol=1e-10, atol=1e-12)

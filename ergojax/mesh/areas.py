@@ -5,7 +5,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ergojax.mesh._safe import safe_divide, safe_norm
-from ergojax.mesh.normals import face_area_vectors
+from ergojax.mesh.normals import _corner_coordinates, _cross, _dot, _minus, face_area_vectors
 from ergojax.mesh.triangulate import both_diagonal_triangles
 from ergojax.mesh.validate import checked_arrays
 
@@ -47,13 +47,15 @@ def mixed_triangle_areas(V: Float[Array, "V 3"], T: Int[Array, "T 3"]) -> Float[
     Returns:
         Corner areas [T, 3].
     """
-    # Componentwise arithmetic on [T] arrays: XLA fuses it into one vectorised loop, where
-    # [T, 3, 3] arrays with a minor axis of 3 run several times slower on CPU.
-    P = [tuple(V[T[:, i], k] for k in range(3)) for i in range(3)]
+    # Componentwise arithmetic on [T] arrays gathered from the columns of V: XLA fuses it into
+    # vectorised loops, where [T, 3, 3] arrays with a minor axis of 3 run several times slower.
+    P = _corner_coordinates(V, T)
     opposite = [_minus(P[(i + 2) % 3], P[(i + 1) % 3]) for i in range(3)]  # edge facing corner i
     corner_dots = [-_dot(opposite[(i + 2) % 3], opposite[(i + 1) % 3]) for i in range(3)]
     normal = _cross(_minus(P[1], P[0]), _minus(P[2], P[0]))
-    double_area = safe_norm(jnp.stack(normal, axis=-1))
+    squared = _dot(normal, normal)
+    nonzero = squared > jnp.finfo(V.dtype).tiny
+    double_area = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, squared, 1)), 0)
     area = 0.5 * double_area
     term = [
         _dot(opposite[i], opposite[i]) * safe_divide(corner_dots[i], double_area) for i in range(3)
@@ -71,24 +73,12 @@ def mixed_triangle_areas(V: Float[Array, "V 3"], T: Int[Array, "T 3"]) -> Float[
     return jnp.stack(shares, axis=1)
 
 
-def _minus(a, b):
-    return tuple(x - y for x, y in zip(a, b, strict=True))
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 def vertex_areas(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, " V"]:
     """Mixed Voronoi area of each vertex (Meyer et al. 2003), obtuse triangles handled.
 
     These are the areas A_i that turn reaction forces into pressures (sec. 3.3, eq. 4.8). They
     sum to the surface area. Quads are split along both diagonals, each split weighted ½.
-    Pure JAX (jit, vmap, grad) with a `segment_sum` scatter.
+    Pure JAX (jit, vmap, grad) with one `segment_sum` scatter.
 
     Args:
         V: vertex positions [V, 3].
@@ -110,6 +100,8 @@ def vertex_areas(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, "
 
 @jax.jit
 def _vertex_areas(V, F):
+    # One scatter over the corners in face order: one scatter per corner (as in
+    # `vertex_normals`) is faster for one mesh but about 10x slower under vmap.
     T, weight = both_diagonal_triangles(F)
     shares = weight * mixed_triangle_areas(V, T)
     return jax.ops.segment_sum(shares.reshape(-1), T.reshape(-1), num_segments=V.shape[0])

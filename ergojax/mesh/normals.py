@@ -21,10 +21,40 @@ def face_area_vectors(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Arr
     Returns:
         Vector areas [F, 3], in units of V squared.
     """
-    corners = V[F]
+    return jnp.stack(_area_vector_components(V, F), axis=-1)
+
+
+def _corner_coordinates(V, F) -> list[tuple[jax.Array, jax.Array, jax.Array]]:
+    """``P[i][k] = V[F[:, i], k]``: the coordinates of every face corner as [F] arrays.
+
+    Structure of arrays: gathering from the three [V] columns of V, then computing on [F]
+    arrays, runs several times faster on XLA CPU than gathering [F, 3] rows and working on a
+    minor axis of 3 (measured on the ~10k-vertex manikin, issue 4).
+    """
+    columns = [V[:, k] for k in range(3)]
+    return [tuple(column[F[:, i]] for column in columns) for i in range(F.shape[1])]
+
+
+def _minus(a, b):
+    """Componentwise ``a − b`` of two vectors given as tuples of arrays."""
+    return tuple(x - y for x, y in zip(a, b, strict=True))
+
+
+def _dot(a, b):
+    """``a · b`` of two vectors given as tuples of arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    """``a × b`` of two vectors given as tuples of arrays."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _area_vector_components(V, F):
+    P = _corner_coordinates(V, F)
     if F.shape[1] == 3:
-        return 0.5 * jnp.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    return 0.5 * jnp.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1])
+        return tuple(0.5 * c for c in _cross(_minus(P[1], P[0]), _minus(P[2], P[0])))
+    return tuple(0.5 * c for c in _cross(_minus(P[2], P[0]), _minus(P[3], P[1])))
 
 
 def face_normals(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, "F 3"]:
@@ -47,9 +77,9 @@ def face_normals(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, "
 def vertex_normals(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, "V 3"]:
     """Area-weighted unit vertex normals: the normalized sum of the incident faces' vector areas.
 
-    Pure JAX (jit, vmap, grad); the scatter is a `segment_sum`, so the cost is linear in the
-    number of faces. Used for the vertex normals n of the reaction-force frames (eq. 4.7) and
-    the tangent planes of the fitting and relaxation energies (sec. 3.4-3.5).
+    Pure JAX (jit, vmap, grad); one scatter-add per face corner and component, so the cost is
+    linear in the number of faces. Used for the vertex normals n of the reaction-force frames
+    (eq. 4.7) and the tangent planes of the fitting and relaxation energies (sec. 3.4-3.5).
 
     Args:
         V: vertex positions [V, 3].
@@ -78,6 +108,16 @@ def _face_normals(V, F):
 
 @jax.jit
 def _vertex_normals(V, F):
-    area_vectors = jnp.repeat(face_area_vectors(V, F), F.shape[1], axis=0)
-    summed = jax.ops.segment_sum(area_vectors, F.reshape(-1), num_segments=V.shape[0])
-    return safe_normalize(summed)
+    # Each component is accumulated by one in-place scatter per face corner: for one mesh and
+    # under vmap this beat a single scatter of the corner-repeated [k·F, 3] vector areas, both
+    # for normals and for the norm that follows (componentwise, no reduction over a minor axis
+    # of 3).
+    summed = []
+    for component in _area_vector_components(V, F):
+        total = jnp.zeros(V.shape[0], V.dtype)
+        for i in range(F.shape[1]):
+            total = total.at[F[:, i]].add(component, mode="drop", wrap_negative_indices=False)
+        summed.append(total)
+    squared = _dot(summed, summed)
+    length = jnp.sqrt(jnp.where(squared > jnp.finfo(V.dtype).tiny, squared, 1))
+    return jnp.stack([component / length for component in summed], axis=-1)

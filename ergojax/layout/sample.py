@@ -23,7 +23,9 @@ flush against a wall.
 Everything is batched: ``batch_size`` decoding slots advance one token per step of a
 ``lax.while_loop``, each at its own position, so a layout that re-samples or restarts rewinds
 alone while the others go on; a slot whose layout is finished takes the next layout of the queue
-in the same step (continuous batching), so a slow layout holds up one slot, not the batch.
+in the same step (continuous batching), so a slow layout holds up one slot, not the batch. Once
+the queue is empty and the busy slots fit into a quarter of the batch, they move into a batch of
+that size (down to 4 slots), so the tail of long layouts does not pay for the idle slots.
 """
 
 import equinox as eqx
@@ -217,7 +219,7 @@ def _sample_stream(
 
     A slot whose layout stops (or is given up) writes it out and takes the next layout of the
     queue in the same step, so the batch stays full until the queue runs dry and a layout that
-    re-samples often holds up one slot, not the batch.
+    re-samples often holds up one slot, not the batch; the batch shrinks in the tail.
     """
     config, quantizer, max_objects = model.config, model.quantizer, model.max_objects
     n, length = prefix_tokens.shape
@@ -228,15 +230,15 @@ def _sample_stream(
     door_or_window = (vocab == CATEGORY_OFFSET + _DOOR) | (vocab == CATEGORY_OFFSET + _WINDOW)
     free_category = is_category & ~door_or_window & (vocab != CATEGORY_OFFSET + _ROOM)
     later_category = (is_category & (vocab != CATEGORY_OFFSET + _ROOM)) | (vocab == STOP)
-    rows = jnp.arange(slots, dtype=jnp.int32)
     # the queue, with one idle row at index n for slots left without a layout
     queue_tokens = jnp.concatenate([prefix_tokens, prefix_tokens[:1]])
     queue_length = jnp.concatenate([prefix_length, jnp.ones(1, jnp.int32)])
     exempt = jnp.asarray(collision_exempt())
 
     def step(carry):
-        (tokens, index, cache, attempts, resamples, restarts, age, free, banned, layout,
-         next_layout, out, key) = carry  # fmt: skip
+        (tokens, index, cache, attempts, resamples, restarts, age, free, banned, layout), (
+            next_layout, out, key) = carry  # fmt: skip
+        rows = jnp.arange(tokens.shape[0], dtype=jnp.int32)
         key, k_sample = jax.random.split(key)
         active = layout < n
         prefix = queue_length[layout]
@@ -326,25 +328,36 @@ def _sample_stream(
         attempts, resamples, restarts, age = map(reset, (attempts, resamples, restarts, age))
         free = free & ~recycle
         banned = banned & ~recycle[:, None]
-        return (tokens, index, cache, attempts, resamples, restarts, age, free, banned, layout,
-                next_layout, out, key)  # fmt: skip
-
-    def keep_going(carry):
-        return jnp.any(carry[9] < n)
+        state = (tokens, index, cache, attempts, resamples, restarts, age, free, banned, layout)
+        return state, (next_layout, out, key)
 
     zeros = jnp.zeros(slots, jnp.int32)
-    first = jnp.minimum(rows, n)
+    first = jnp.minimum(jnp.arange(slots, dtype=jnp.int32), n)
     out = (
         jnp.full((n + 1, length), PAD, jnp.int32), jnp.zeros(n + 1, bool),
         jnp.zeros(n + 1, jnp.int32), jnp.zeros(n + 1, jnp.int32),
     )  # fmt: skip
-    carry = (
+    state = (
         queue_tokens[first], jnp.ones(slots, jnp.int32), init_cache(config, slots), zeros, zeros,
         zeros, zeros, jnp.zeros(slots, bool), jnp.zeros((slots, config.vocab_size), bool), first,
-        jnp.asarray(min(slots, n), jnp.int32), out, key,
     )  # fmt: skip
-    final = jax.lax.while_loop(keep_going, step, carry)
-    return tuple(a[:n] for a in final[11])
+    shared = (jnp.asarray(min(slots, n), jnp.int32), out, key)
+    sizes = [slots]  # the batch shrinks four-fold whenever the busy slots fit: a short tail
+    while sizes[-1] // 4 >= 4:
+        sizes.append(sizes[-1] // 4)
+    for i, size in enumerate(sizes):
+        if i:  # the busy slots move to the front and the idle ones beyond ``size`` are dropped
+            order = jnp.argsort(state[-1] >= n, stable=True)[:size]
+            state = jax.tree.map(lambda a, order=order: a[order], state)
+        smaller = sizes[i + 1] if i + 1 < len(sizes) else 0
+
+        def keep_going(carry, smaller=smaller):
+            (*_, layout), (next_layout, *_) = carry
+            busy = jnp.sum(layout < n)
+            return (busy > 0) & ((next_layout < n) | (busy > smaller))
+
+        state, shared = jax.lax.while_loop(keep_going, step, (state, shared))
+    return tuple(a[:n] for a in shared[1])
 
 
 def _prefix(model: LayoutModel, condition: Scene | None, n: int):

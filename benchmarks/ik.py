@@ -31,12 +31,14 @@ from scipy.optimize import least_squares  # noqa: E402
 from ergojax.body import manikin, pose_body, pose_bounds, pose_vector  # noqa: E402
 from ergojax.fit import chair_control_mesh  # noqa: E402
 from ergojax.ik import pose_jacobian, pose_residual, posed_support, relax_pose  # noqa: E402
+from ergojax.ik.nearest import nearest_vertices  # noqa: E402
 from ergojax.ik.relax import _check_weights, _match, _problem  # noqa: E402
-from ergojax.mesh import closest_vertices, vertex_normals  # noqa: E402
+from ergojax.mesh import vertex_normals  # noqa: E402
 from ergojax.subdiv import catmull_clark  # noqa: E402
 
 OUTER = 8
-INNER = 40  # the relax_pose defaults: 8 closest-point updates, 40 LM steps each
+INNER = 40  # the relax_pose defaults: 8 closest-point updates, 40 LM steps each; the loop
+ENERGY_TOLERANCE = 3e-3  # stops once a solve lowers the energy by less than this fraction,
 LIFT = 40  # and at most 40 steps of the root-translation lift before them
 
 
@@ -59,7 +61,7 @@ def scipy_relaxation(body, pose, surface, support, chosen):
     V = jnp.asarray(surface[0])
     N = vertex_normals(V, jnp.asarray(surface[1]))
     residual, jacobian = jax.jit(pose_residual), jax.jit(pose_jacobian)
-    nearest = jax.jit(lambda x, p: closest_vertices(posed_support(x, p), V)[0])
+    nearest = jax.jit(lambda x, p: nearest_vertices(posed_support(x, p), V)[0])
     x, previous = np.asarray(pose), None
     # relax_pose's lift: the root translation alone, on the start's closest points.
     index = nearest(jnp.asarray(x), problem)
@@ -96,7 +98,10 @@ def scipy_relaxation(body, pose, surface, support, chosen):
             xtol=1e-12,
             gtol=1e-10,
         )
+        start_cost = 0.5 * float(np.sum(np.asarray(residual(jnp.asarray(x), current)) ** 2))
         x, previous = solution.x, index
+        if start_cost - solution.cost <= ENERGY_TOLERANCE * start_cost:
+            break  # relax_pose's energy_tolerance
     index = nearest(jnp.asarray(x), problem)
     final = eqx.tree_at(lambda p: p.match, problem, _match(index, problem, V, N))
     return x, float(np.sum(np.asarray(residual(jnp.asarray(x), final)) ** 2))
@@ -109,7 +114,7 @@ def main() -> None:
     body, pose, surface, support = scenario()
 
     def ours():
-        result = relax_pose(body, pose, surface, support, outer_iterations=OUTER)
+        result = relax_pose(body, pose, surface, support)  # the defaults above
         return jax.block_until_ready(result)
 
     start = time.perf_counter()

@@ -211,15 +211,25 @@ def pose_normal_equations(
     argument = weights.a * height + weights.b
     slope = -weights.a * r / (_PI * (argument**2 + 1.0))
     penetration = r * (0.5 - jnp.arctan(argument) / _PI)
-    plane_rows = rows(match.normals)
+
+    def gram(block, weight):  # Σ_i weight_i g_i g_iᵀ [66, 66], branch by branch
+        if problem.branches is None:
+            return (block * weight[:, None]).T @ block
+        total = jnp.zeros((block.shape[1], block.shape[1]), block.dtype)
+        for start, stop, columns in problem.branches:
+            part = block[start:stop][:, np.asarray(columns)]
+            product = (part * weight[start:stop, None]).T @ part
+            total = total.at[np.ix_(columns, columns)].add(product)
+        return total
+
     plane_weight = weights.plane * r**2 + weights.penetration * slope**2
-    normal = (plane_rows * plane_weight[:, None]).T @ plane_rows
+    normal = gram(rows(match.normals), plane_weight)
     if problem.point_norm:
         squared = jnp.sum(offset * offset, axis=-1)
         positive = squared > 0
         distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 1.0)
         point_rows = rows(jnp.where(positive[:, None], offset / distance[:, None], 0.0))
-        normal = normal + (point_rows * (weights.point * r**2)[:, None]).T @ point_rows
+        normal = normal + gram(point_rows, weights.point * r**2)
     else:
         moments = point_moments(problem) if problem.point_moments is None else problem.point_moments
         transforms = jnp.concatenate(

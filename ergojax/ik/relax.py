@@ -35,7 +35,7 @@ from ergojax.ik.residuals import (
     posed_support,
     relaxation_residual,
 )
-from ergojax.ik.skin import sparse_skin
+from ergojax.ik.skin import branch_order, sparse_skin
 from ergojax.mesh import check_mesh, vertex_normals
 from ergojax.solvers import BoundedLM, LMStatus, bounded_least_squares
 
@@ -55,7 +55,7 @@ class RelaxResult(eqx.Module):
         initial_energy: the same energy at ``initial_pose``.
         terms: (λ_dp ||E^dp||², λ_dt ||E^dt||², λ_p ||E^p||², λ_s ||E^s||²) at ``pose`` [4].
         initial_terms: the same at ``initial_pose`` [4].
-        support: indices of the supportable body vertices used [m].
+        support: indices of the supportable body vertices used [m], grouped by body branch.
         support_weights: their reaction magnitudes r_i [m].
         closest: closest surface vertex of each, at ``pose`` [m].
         distance: distance to it, at ``pose`` [m], metres.
@@ -290,7 +290,7 @@ def relax_pose(
     b: float = 10.0,
     bounds: tuple[Float[ArrayLike, " 66"], Float[ArrayLike, " 66"]] | None = None,
     jacobian: str = "analytic",
-    outer_iterations: int = 12,
+    outer_iterations: int = 8,
     energy_tolerance: float = 3e-3,
     reach: float = 0.3,
     min_support: float = 1e-3,
@@ -335,12 +335,11 @@ def relax_pose(
         point_norm: solve with E^dp as the m norms of sec. 3.5 instead of the 3m coordinates
             r_i (v_i − v^s_i); same energy, the default converges in fewer steps
             (``ergojax.ik.residuals``).
-        solver: inner solver settings; default ``BoundedLM(max_steps=40, ftol=1e-4,
-            scaling="levenberg")``: a solve stops (``LMStatus.COST``) once an accepted step
-            lowers the energy of its closest points by less than 0.01 %: finishing it more
-            tightly is wasted, since the next closest points change the problem (half the
-            steps of ``ftol=1e-12`` for an energy 0.4 % higher on the benchmark scene).
-            Levenberg's damping: Marquardt's barely damps joints that barely move the residual.
+        solver: inner solver settings; default ``BoundedLM(max_steps=40,
+            scaling="levenberg")`` (Marquardt's damping barely damps joints that barely move
+            the residual). A looser ``ftol`` (e.g. 1e-4) stops solves early (``LMStatus.COST``)
+            but makes the result sensitive to rounding: on the benchmark scene it ended at
+            energies from 7.79 to 8.16 (7.77–7.79 with the default) for 30–40 % less time.
         lift_steps: most steps of the root-translation solve that moves the start rigidly
             before the loop (on the start's closest points, translation bounds honoured); 0
             starts the loop at θ⁰. The lift only changes where the loop starts: the result is
@@ -404,10 +403,12 @@ def relax_pose(
             "or raise reach."
         )
     chosen = chosen[within]
+    order, branches = branch_order(body.weights[chosen])
+    chosen = chosen[order]  # each body branch's rows together: JᵀJ from small dense blocks
     problem = _problem(
-        body, chosen, magnitudes, problem.initial_pose, energy_weights, bool(point_norm)
+        body, chosen, magnitudes, problem.initial_pose, energy_weights, bool(point_norm), branches
     )
-    solver = BoundedLM(max_steps=40, ftol=1e-4, scaling="levenberg") if solver is None else solver
+    solver = BoundedLM(max_steps=40, scaling="levenberg") if solver is None else solver
     state, before, after, converged, lift_count = _relax(
         problem,
         surface_V,
@@ -445,9 +446,12 @@ def relax_pose(
 
 
 def _problem(
-    body, chosen, magnitudes, initial_pose, energy_weights, point_norm=False
+    body, chosen, magnitudes, initial_pose, energy_weights, point_norm=False, branches=None
 ) -> RelaxationProblem:
-    """The relaxation data for the chosen vertices, padded with unsupported rows to ``_PAD``."""
+    """The relaxation data for the chosen vertices, padded with unsupported rows to ``_PAD``.
+
+    ``branches``: those of ``branch_order`` for ``chosen`` (already in that order), or ``None``.
+    """
     padded = -(-chosen.size // _PAD) * _PAD
     rows = np.concatenate([chosen, np.full(padded - chosen.size, chosen[0])])
     support = np.zeros(padded)
@@ -467,6 +471,7 @@ def _problem(
         weights=energy_weights,
         point_norm=point_norm,
         euler_orders=body.euler_orders,
+        branches=branches,
     )
 
 

@@ -81,6 +81,10 @@ class RelaxationProblem(eqx.Module):
         euler_orders: the body's Euler order per segment (``Body.euler_orders``). Static.
         point_moments: ``ergojax.ik.point_moments`` of ``skin`` and ``match.support``, cached
             for ``pose_normal_equations`` [22, 22, 4, 4]; ``None`` computes them per call.
+        branches: the rows sorted by body branch (``ergojax.ik.skin.branch_order``): for each
+            branch ``(start, stop, columns)``, so that ``pose_normal_equations`` forms JᵀJ from
+            small dense blocks; rows outside every branch must have zero support. ``None``: one
+            66-wide product over all rows. Static.
     """
 
     skin: SparseSkin
@@ -91,6 +95,9 @@ class RelaxationProblem(eqx.Module):
     point_norm: bool = eqx.field(static=True, default=False)
     euler_orders: tuple[str, ...] = eqx.field(static=True, default=EULER_ORDERS)
     point_moments: Float[Array, "22 22 4 4"] | None = None
+    branches: tuple[tuple[int, int, tuple[int, ...]], ...] | None = eqx.field(
+        static=True, default=None
+    )
 
 
 def posed_support(pose: Float[Array, " 66"], problem: RelaxationProblem) -> Float[Array, "m 3"]:

@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ergojax.body import DESCENDANTS, SEGMENTS
+
 
 class SparseSkin(eqx.Module):
     """The supportable vertices with their few non-zero skinning weights.
@@ -63,3 +65,55 @@ def skin_vertices(
     local = skin.rest_vertices[:, None, :] - rest_joints[j]
     follow = jnp.einsum("mcij,mcj->mci", rotations[j], local) + origins[j]
     return jnp.einsum("mc,mcd->md", skin.weights, follow)
+
+
+# Body branches, by the segments whose angles move their vertices (a vertex moves with the
+# ancestors of every segment it is skinned to), smallest first; a vertex joins the first branch
+# that holds all of its segments, else the last group, all 21.
+_BRANCHES = (
+    ("Hips", "RightUpLeg", "RightLeg", "RightFoot"),
+    ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot"),
+    ("Hips", "RightUpLeg", "LeftUpLeg", "RightLeg", "LeftLeg", "Spine", "Spine1"),
+    ("Hips", "Spine", "Spine1", "Spine2", "Spine3", "Neck", "Head"),
+    ("Hips", "Spine", "Spine1", "Spine2", "Spine3", "Neck", "Head", "RightShoulder", "RightArm")
+    + ("RightForeArm", "RightHand"),
+    ("Hips", "Spine", "Spine1", "Spine2", "Spine3", "Neck", "Head", "LeftShoulder", "LeftArm")
+    + ("LeftForeArm", "LeftHand"),
+    SEGMENTS,
+)
+
+Branches = tuple[tuple[int, int, tuple[int, ...]], ...]
+
+
+def branch_order(skin_weights: Float[Array, "m 21"]) -> tuple[np.ndarray, Branches]:
+    """Order vertices by body branch, so that each branch's Jacobian rows form one block (host).
+
+    A vertex's Jacobian row (``pose_normal_equations``) is zero outside the angles of the
+    segments that move it and the root translation: a forearm vertex ignores the legs. Sorted by
+    branch, JᵀJ is a sum of small dense blocks (15 to 36 columns instead of 66).
+
+    Args:
+        skin_weights: dense skinning weights [m, 21] of the vertices.
+
+    Returns:
+        ``(order, branches)``: the permutation [m] that sorts the vertices by branch, and for
+        each non-empty branch ``(start, stop, columns)``: its rows ``order[start:stop]`` and the
+        pose parameters that can move them (sorted; the root translation included).
+    """
+    moved = (np.asarray(skin_weights) > 0) @ DESCENDANTS.T.astype(int) > 0  # [m, 21]
+    masks = [np.isin(np.arange(len(SEGMENTS)), [SEGMENTS.index(s) for s in b]) for b in _BRANCHES]
+    covered = np.stack([~(moved & ~mask).any(axis=1) for mask in masks], axis=1)
+    branch = np.argmax(covered, axis=1)  # the last branch covers every vertex
+    order = np.argsort(branch, kind="stable")
+    counts = np.bincount(branch, minlength=len(masks))
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    branches = tuple(
+        (
+            int(starts[k]),
+            int(starts[k + 1]),
+            tuple(int(c) for c in np.flatnonzero(np.repeat(masks[k], 3))) + (63, 64, 65),
+        )
+        for k in range(len(masks))
+        if counts[k]
+    )
+    return order, branches

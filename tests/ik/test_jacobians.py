@@ -1,5 +1,7 @@
 """Analytic Jacobians of thesis A.2 against jax.jacfwd, central differences and ergojax.body."""
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -19,7 +21,7 @@ from ergojax.ik import (
     relaxation_jacobian,
     relaxation_residual,
 )
-from ergojax.ik.skin import skin_vertices, sparse_skin
+from ergojax.ik.skin import branch_order, skin_vertices, sparse_skin
 from ergojax.solvers import check_jacobian
 
 AUTODIFF_RTOL = 1e-9  # issue 6: analytic and autodiff Jacobians agree to 1e-9 relative (float64)
@@ -105,8 +107,26 @@ def test_normal_equations_equal_the_products_of_the_jacobian(body, point_norm):
     cached = eqx.tree_at(
         lambda p: p.point_moments, problem, point_moments(problem), is_leaf=lambda x: x is None
     )
-    # Per call and with the moments cached (as relax_pose does): the same products.
-    for args in (problem, cached):
+    # Rows sorted by body branch, JᵀJ from per-branch blocks (as relax_pose does): JᵀJ and Jᵀr
+    # do not depend on the order of the rows.
+    dense = np.zeros((problem.skin.weights.shape[0], 21))
+    np.put_along_axis(dense, np.asarray(problem.skin.segments), problem.skin.weights, axis=1)
+    order, branches = branch_order(dense)
+    sort = functools.partial(jax.tree_util.tree_map, lambda x: x[order])
+    branched = RelaxationProblem(
+        skin=sort(cached.skin),
+        rest_joints=cached.rest_joints,
+        initial_pose=cached.initial_pose,
+        match=sort(cached.match),
+        weights=cached.weights,
+        point_norm=point_norm,
+        point_moments=cached.point_moments,
+        branches=branches,
+    )
+    assert len(branches) >= 5 and min(len(c) for *_, c in branches) == 15
+    # Per call, with the moments cached and by branch (as relax_pose does): the same products.
+    # (By branch once: the norm form of E^dp runs both of its block products.)
+    for args in (problem, cached) + ((branched,) if point_norm else ()):
         normal, gradient = jax.jit(pose_normal_equations)(pose, args)
         np.testing.assert_allclose(
             normal, J.T @ J, rtol=0, atol=1e-12 * float(jnp.abs(J.T @ J).max())

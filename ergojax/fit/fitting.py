@@ -35,7 +35,11 @@ Cost: a step never forms Ŝᵀ W Ŝ densely. Both the data term and the interior
 matrix are Gram matrices ``Σ_f (W_f ⊗ S̄_fᵀ S̄_f)`` of per-fine-vertex 3 × 3 weights, and a
 fine vertex's row of S̄ only touches the 16 control vertices of its patch (more at
 extraordinary vertices): `PatchStencils` sums them patch by patch (V · 16² · 9 products
-instead of K · (3V)²). The plane search uses k-d trees on the host.
+instead of K · (3V)²). The interior-point iterations apply the non-penetration rows
+``n̂ ⊗ S̄_f`` as gathers of S̄_f's entries (`_constraint_products`), not as a dense [M, 3V]
+matrix. Each sample's closest fine vertex is searched in the patches of its nearest bounding
+boxes, with an exact bound and brute force for the rest (`_closest_fine`); the plane search
+uses k-d trees on the host.
 """
 
 import dataclasses

@@ -5,7 +5,14 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ergojax.mesh._safe import safe_divide, safe_norm
-from ergojax.mesh.normals import _corner_coordinates, _cross, _dot, _minus, face_area_vectors
+from ergojax.mesh.normals import (
+    _add_at_corners,
+    _corner_coordinates,
+    _cross,
+    _dot,
+    _minus,
+    face_area_vectors,
+)
 from ergojax.mesh.triangulate import both_diagonal_triangles
 from ergojax.mesh.validate import checked_arrays
 
@@ -100,8 +107,20 @@ def vertex_areas(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, "
 
 @jax.jit
 def _vertex_areas(V, F):
-    # One scatter over the corners in face order: one scatter per corner (as in
-    # `vertex_normals`) is faster for one mesh but about 10x slower under vmap.
+    # One scatter over all corners in face order: fast under vmap (pose_body), see
+    # `per_mesh_vertex_areas` for the variant that is faster for a single mesh.
     T, weight = both_diagonal_triangles(F)
     shares = weight * mixed_triangle_areas(V, T)
     return jax.ops.segment_sum(shares.reshape(-1), T.reshape(-1), num_segments=V.shape[0])
+
+
+def per_mesh_vertex_areas(V: Float[Array, "V 3"], F: Int[Array, "F k"]) -> Float[Array, " V"]:
+    """`vertex_areas` (same values) with one scatter per triangle corner, for one mesh at a time.
+
+    About 1.5x faster than `vertex_areas` on one ~10k-vertex mesh but about 10x slower under
+    vmap (XLA CPU); meant for per-mesh callers such as `importance_map`. Unchecked: call it
+    inside jit on arrays that `check_arrays` has seen.
+    """
+    T, weight = both_diagonal_triangles(F)
+    shares = weight * mixed_triangle_areas(V, T)
+    return _add_at_corners([shares[:, i] for i in range(3)], T, V.shape[0])

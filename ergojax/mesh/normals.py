@@ -106,18 +106,25 @@ def _face_normals(V, F):
     return safe_normalize(face_area_vectors(V, F))
 
 
+def _add_at_corners(values, F, n):
+    """``Σ_f values[i][f]`` at vertex ``F[f, i]`` over faces f and corners i, as a [n] array.
+
+    One in-place scatter per corner: for one mesh this is ~1.5x faster than one scatter over
+    all k·F corners, but under vmap it is fast only for the vertex normals (for the vertex
+    areas it is ~10x slower, so `vertex_areas` keeps the single scatter).
+    """
+    total = jnp.zeros(n, values[0].dtype)
+    for i, value in enumerate(values):
+        total = total.at[F[:, i]].add(value, mode="drop", wrap_negative_indices=False)
+    return total
+
+
 @jax.jit
 def _vertex_normals(V, F):
-    # Each component is accumulated by one in-place scatter per face corner: for one mesh and
-    # under vmap this beat a single scatter of the corner-repeated [k·F, 3] vector areas, both
-    # for normals and for the norm that follows (componentwise, no reduction over a minor axis
-    # of 3).
-    summed = []
-    for component in _area_vector_components(V, F):
-        total = jnp.zeros(V.shape[0], V.dtype)
-        for i in range(F.shape[1]):
-            total = total.at[F[:, i]].add(component, mode="drop", wrap_negative_indices=False)
-        summed.append(total)
+    # Componentwise: one [V] sum per component, then the norm without a reduction over a minor
+    # axis of 3.
+    k = F.shape[1]
+    summed = [_add_at_corners([c] * k, F, V.shape[0]) for c in _area_vector_components(V, F)]
     squared = _dot(summed, summed)
     length = jnp.sqrt(jnp.where(squared > jnp.finfo(V.dtype).tiny, squared, 1))
     return jnp.stack([component / length for component in summed], axis=-1)

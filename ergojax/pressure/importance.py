@@ -14,7 +14,8 @@ from jaxtyping import Array, Float, Int
 
 from ergojax.body.skeleton import N_SEGMENTS, SEGMENTS
 from ergojax.errors import NameLookupError, RangeError, ShapeError
-from ergojax.mesh import vertex_areas, vertex_normals
+from ergojax.mesh import vertex_normals
+from ergojax.mesh.areas import per_mesh_vertex_areas
 from ergojax.mesh.validate import check_arrays
 
 #: Segments of each body part that sec. 3.6.1 lets the designer support or not.
@@ -53,7 +54,7 @@ def part_membership(
 def _importance(V, F, membership, exclusion):
     """The map of `importance_map`; ``None`` weights count as 1 (fewer arrays to dispatch)."""
     normals = vertex_normals(V, F)
-    areas = vertex_areas(V, F)
+    areas = per_mesh_vertex_areas(V, F)  # one map per call: the per-mesh fast scatter
     magnitude = areas * jnp.maximum(-normals[:, 1], 0.0)
     for weight in (membership, exclusion):
         if weight is not None:

@@ -2,10 +2,11 @@
 
 The thesis generated 0.6 layouts/s with intersection checks and 37/s without on a P100 GPU.
 Here ``--batch`` decoding slots run in parallel in one ``lax.while_loop`` (each at its own
-position, re-sampling and restarting alone; a finished slot takes the next layout of the queue),
-and the check is a vectorised oriented-box overlap test. Target: at least 50 layouts/s with
-checks on these CPUs. Medians of ``--repeats`` runs of ``--n`` unconditional bedrooms after
-compilation; one JSON line.
+position, re-sampling and restarting alone; a finished slot takes the next layout of the queue;
+the batch shrinks four-fold in the tail), the checks are vectorised oriented-box overlap and
+floor tests, and nucleus sampling bisects its threshold instead of sorting. Target: at least 50
+layouts/s with checks on these CPUs. Medians of ``--repeats`` runs of ``--n`` unconditional
+bedrooms after compilation; one JSON line.
 
 Run: ``python benchmarks/layout_sample.py [--n 512] [--batch 128] [--repeats 3]``.
 """

@@ -18,7 +18,14 @@ from ergojax.layout.sample import (
     sample,
 )
 from ergojax.layout.scene import CATEGORY_INDEX, ROLES, Scene, scene_at
-from ergojax.layout.tokens import CATEGORY_OFFSET, STOP, Quantizer, encode, sequence_length
+from ergojax.layout.tokens import (
+    CATEGORY_OFFSET,
+    START,
+    STOP,
+    Quantizer,
+    encode,
+    sequence_length,
+)
 
 N = 8
 THRESHOLD = 0.1
@@ -36,13 +43,28 @@ def model():
     return LayoutModel(init_params(config, jax.random.key(7)), quantizer, config, N, "bedroom")
 
 
-def test_nucleus_sampling_draws_from_the_top_p_set():
-    probs = jnp.asarray([0.5, 0.3, 0.15, 0.05], jnp.float32)
-    logits = jnp.broadcast_to(jnp.log(probs), (4000, 4))
-    draws = np.asarray(nucleus_sample(jax.random.key(0), logits, jnp.float32(0.7)))
-    counts = np.bincount(draws, minlength=4) / draws.size
-    assert counts[2] == 0 and counts[3] == 0  # outside the smallest set reaching p = 0.7
-    assert counts[0] == pytest.approx(0.5 / 0.8, abs=0.03)
+def test_nucleus_set_matches_a_sorted_reference():
+    """Draws stay in the top-p set built by sorting (NumPy), with the renormalised frequencies."""
+    rng = np.random.default_rng(3)
+    logits = rng.normal(size=(6, 40)).astype(np.float32) * np.asarray(
+        [[0.5], [1], [2], [3], [4], [6]]
+    )
+    logits[:, 30:] = -np.inf  # masked tokens are never drawn
+    draws = np.asarray(
+        nucleus_sample(jax.random.key(1), jnp.asarray(np.repeat(logits, 3000, 0)), jnp.float32(0.9))
+    ).reshape(6, 3000)
+    for row, drawn in zip(logits, draws, strict=True):
+        probs = np.exp(row - row.max())
+        probs /= probs.sum()
+        order = np.argsort(-probs)
+        before = np.cumsum(probs[order]) - probs[order]
+        kept = order[before < 0.9]
+        assert set(np.unique(drawn)) <= set(kept.tolist())
+        expected = np.zeros(40)
+        expected[kept] = probs[kept] / probs[kept].sum()
+        np.testing.assert_allclose(
+            np.bincount(drawn, minlength=40) / drawn.size, expected, atol=0.03
+        )
 
 
 def _worst_overlaps(scenes: Scene) -> np.ndarray:
@@ -106,6 +128,8 @@ def test_intersection_check_rejects_overlapping_objects(model):
     on = sample(model, 24, key, options=checked)
     off = sample(model, 24, key, options=SampleOptions(check_intersections=False))
     assert np.asarray(on.complete).mean() > 0.5
+    assert np.all(np.asarray(on.tokens)[:, 0] == START)  # every layout written out, also those
+    # finished after the batch shrank (24 slots, then 6)
     assert np.asarray(on.resamples).sum() > 0
     worst_on = _worst_overlaps(on.scenes)[np.asarray(on.complete)]
     assert np.all(worst_on <= THRESHOLD + 1e-5)

@@ -108,19 +108,24 @@ def test_area_gradients_match_central_differences():
     jax.test_util.check_grads(jax.jit(lambda V: vertex_areas(V, F)), (V,), order=1, modes=["rev"])
 
 
-@pytest.mark.parametrize("quads", [False, True])
-def test_per_mesh_areas_equal_vertex_areas_with_the_same_gradient(quads):
+def test_per_mesh_areas_equal_vertex_areas_with_the_same_gradient():
+    # quads: their split into four triangles is the harder case; importance_map's tests cover
+    # per_mesh_vertex_areas on triangle meshes
     n = 5
     x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
-    V = np.stack([x, y, np.sin(2 * x) * y], -1).reshape(-1, 3)
+    V = jnp.asarray(np.stack([x, y, np.sin(2 * x) * y], -1).reshape(-1, 3))
     ids = np.arange(n * n).reshape(n, n)
     F = np.stack([ids[:-1, :-1], ids[1:, :-1], ids[1:, 1:], ids[:-1, 1:]], -1).reshape(-1, 4)
-    if not quads:
-        F = np.concatenate([F[:, [0, 1, 2]], F[:, [0, 2, 3]]])
-    V, F = jnp.asarray(V), jnp.asarray(F)
+    F = jnp.asarray(F)
     weights = jnp.linspace(0.5, 1.5, V.shape[0])
-    np.testing.assert_allclose(jax.jit(per_mesh_vertex_areas)(V, F), vertex_areas(V, F), rtol=1e-13)
-    gradients = [
-        jax.grad(lambda V, a=a: weights @ a(V, F))(V) for a in (vertex_areas, per_mesh_vertex_areas)
-    ]
-    np.testing.assert_allclose(gradients[1], gradients[0], rtol=1e-12, atol=1e-15)
+
+    @jax.jit
+    def values_and_gradients(V):
+        return [
+            (a(V, F), jax.grad(lambda V, a=a: weights @ a(V, F))(V))
+            for a in (vertex_areas, per_mesh_vertex_areas)
+        ]
+
+    (reference, reference_gradient), (value, gradient) = values_and_gradients(V)
+    np.testing.assert_allclose(value, reference, rtol=1e-13)
+    np.testing.assert_allclose(gradient, reference_gradient, rtol=1e-12, atol=1e-15)

@@ -12,9 +12,17 @@ as traced flags). Writes ``runs/layout_ablation/``: ``results.json``, ``table.md
 ``losses.png`` (Fig. 5.8: cross-entropy and ergonomic loss per epoch) and ``ergonomic.png``
 (Fig. 5.11, left).
 
+Every model furnishes the rooms twice with the same keys: with the sampler's checks
+(intersections and floor, re-sampling) and without them, which shows what the model itself
+learned.
+
 Run: ``python experiments/layout_ablation.py [--preset tiny] [--epochs 6] [--n 640]
-[--sigma 1] [--variants baseline loss_only ...]``; ``--sigma`` is the width of the Gaussian window
-of eq. 5.10 in bins (the thesis: 1).
+[--sigma 1] [--ergonomic-weight 1] [--loss-scale-quantile Q] [--variants baseline loss_only ...]
+[--thesis-variants weight_only ...]``; ``--sigma`` is the width of the Gaussian window of eq. 5.10
+in bins (the thesis: 1), ``--ergonomic-weight`` the factor λ on β_E (the thesis: 1) and
+``--loss-scale-quantile`` divides E(S) by that quantile of the training set's E instead of by 5
+(see ``ergojax.layout.train``). When these differ from the thesis, the variants run with them are
+marked ``*`` and ``--thesis-variants`` are run with the thesis' settings besides.
 """
 
 import argparse
@@ -36,7 +44,7 @@ from ergojax.layout.data import FLAWS, synthetic_dataset, train_val_split  # noq
 from ergojax.layout.evaluate import ergonomic_summary, evaluate  # noqa: E402
 from ergojax.layout.geometry import box_corners, convex_overlap_area, pairwise_overlap  # noqa: E402
 from ergojax.layout.model import preset  # noqa: E402
-from ergojax.layout.sample import sample  # noqa: E402
+from ergojax.layout.sample import SampleOptions, sample  # noqa: E402
 from ergojax.layout.scene import CATEGORY_INDEX, ROLES, Scene  # noqa: E402
 from ergojax.layout.tokens import quantizer_from_scenes, sequence_length  # noqa: E402
 from ergojax.layout.train import VARIANTS, TrainConfig, train, trim_slots  # noqa: E402
@@ -121,7 +129,21 @@ def main() -> None:
     parser.add_argument("--learning-rate", type=float, default=2e-3)
     parser.add_argument("--ergonomic-mode", default="linear", choices=("exact", "linear"))
     parser.add_argument("--sigma", type=float, default=1.0, help="eq. 5.10 window width, bins")
+    parser.add_argument("--ergonomic-weight", type=float, default=1.0, help="λ on β_E")
+    parser.add_argument(
+        "--loss-scale-quantile",
+        type=float,
+        default=None,
+        help="divide E(S) by this quantile of the data's E (default: by 5)",
+    )
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument(
+        "--thesis-variants",
+        nargs="*",
+        default=[],
+        choices=list(VARIANTS),
+        help="also run these with sigma 1, weight 1, scale 5",
+    )
     parser.add_argument("--samples", type=int, default=2, help="layouts per validation room")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/layout_ablation"))
@@ -145,25 +167,36 @@ def main() -> None:
         "variants": {},
     }
     histories = {}
-    for variant in args.variants:
-        train_config = TrainConfig(
-            variant=variant, epochs=args.epochs, warmup_epochs=1, sigma=args.sigma,
-            learning_rate=args.learning_rate, seed=args.seed, ergonomic_mode=args.ergonomic_mode,
-        )  # fmt: skip
+    common = dict(epochs=args.epochs, warmup_epochs=1, learning_rate=args.learning_rate,
+                  seed=args.seed, ergonomic_mode=args.ergonomic_mode)  # fmt: skip
+    options = dict(sigma=args.sigma, ergonomic_weight=args.ergonomic_weight,
+                   loss_scale_quantile=args.loss_scale_quantile)  # fmt: skip
+    thesis = options == dict(sigma=1.0, ergonomic_weight=1.0, loss_scale_quantile=None)
+    runs = [(v, TrainConfig(variant=v, **common)) for v in args.thesis_variants if not thesis]
+    runs += [
+        (v if thesis or v == "baseline" else f"{v}*", TrainConfig(variant=v, **common, **options))
+        for v in args.variants
+    ]
+    checks = {"checks": SampleOptions(), "no_checks": SampleOptions(check_intersections=False)}
+    for name, train_config in runs:
         trained = train(
             train_data.scenes, val_data.scenes, config=config, train_config=train_config,
             room_type="bedroom", quantizer=quantizer, shared_variants=True,
         )  # fmt: skip
-        histories[variant] = trained.history
-        generated = sample(trained.model, rooms.x.shape[0], jax.random.key(7), condition=rooms)
-        complete = generated.complete
-        scenes = jax.tree.map(lambda a, c=complete: a[c], generated.scenes)
-        measures = evaluate(scenes, train_data.scenes, jax.random.key(8)).as_dict()
-        measures["complete_fraction"] = float(jnp.mean(complete))
-        measures["flaws"] = flaw_rates(scenes)
-        measures["history"] = trained.history
-        results["variants"][variant] = measures
-        print(variant, json.dumps({k: v for k, v in measures.items() if k != "history"}))
+        histories[name] = trained.history
+        measures = {"history": trained.history}
+        for setting, sample_options in checks.items():
+            generated = sample(trained.model, rooms.x.shape[0], jax.random.key(7),
+                               condition=rooms, options=sample_options)  # fmt: skip
+            complete = generated.complete
+            scenes = jax.tree.map(lambda a, c=complete: a[c], generated.scenes)
+            m = evaluate(scenes, train_data.scenes, jax.random.key(8)).as_dict()
+            m["complete_fraction"] = float(jnp.mean(complete))
+            m["flaws"] = flaw_rates(scenes)
+            measures[setting] = m
+            print(name, setting, json.dumps(m), flush=True)
+        results["variants"][name] = measures
+        (out / "results.json").write_text(json.dumps(results, indent=2))
 
     (out / "results.json").write_text(json.dumps(results, indent=2))
     _table(results, out)
@@ -182,10 +215,16 @@ def _table(results: dict, out: Path) -> None:
         + " | ".join(f"{results['training_data_flaws'][f]:.2f}" for f in BEDROOM_FLAWS)
         + " |",
     ]
-    for name, m in results["variants"].items():
+    for (name, measures), setting in (
+        (item, setting)
+        for setting in ("no_checks", "checks")
+        for item in results["variants"].items()
+    ):
+        m = measures[setting]
         e = m["ergonomic"]
         lines.append(
-            f"| {name} | {e['mean']:.3f} ({e['low']:.3f}-{e['high']:.3f}) | "
+            f"| {name}, {setting.replace('_', ' ')} | "
+            f"{e['mean']:.3f} ({e['low']:.3f}-{e['high']:.3f}) | "
             f"{100 * (e['mean'] / gt - 1):+.1f} % | {m['category_kl']:.4f} | "
             f"{m['intersection_rate']:.2f} | {m['out_of_room_rate']:.2f} | "
             f"{m['classifier_accuracy']:.2f} | "
@@ -218,7 +257,8 @@ def _figures(results: dict, histories: dict, out: Path) -> None:
     fig.savefig(out / "losses.png", dpi=120)
     fig, ax = plt.subplots(figsize=(6, 4))
     names = ["training data", *results["variants"]]
-    stats = [results["training_data"]] + [m["ergonomic"] for m in results["variants"].values()]
+    stats = [results["training_data"]]
+    stats += [m["checks"]["ergonomic"] for m in results["variants"].values()]
     means = [s["mean"] for s in stats]
     errors = [[s["mean"] - s["low"] for s in stats], [s["high"] - s["mean"] for s in stats]]
     ax.bar(names, means, yerr=errors, capsize=4, color="0.6")

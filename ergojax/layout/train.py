@@ -22,6 +22,23 @@ full           1 − E(S)           E(S)
 ``E(S)`` is the ground truth's ergonomic loss divided by ``TrainConfig.loss_scale`` and clipped to
 [0, 1]: after the log re-scaling of eq. 5.6 a cost lies in [0, 5], so dividing by 5 makes β_T and
 β_E the convex weights the thesis intends.
+
+Two options beyond the thesis (both off by default, i.e. thesis-faithful):
+
+* ``loss_scale_quantile``: divide by that quantile of the training set's E instead of 5 (the
+  resolved scale is stored with the run's settings), so that E(S) spans [0, 1] over the data.
+  On synthetic bedrooms at flaw rate 0.5 E runs from 0.01 to 4.2 (95 % quantile 3.3): E(S)/5
+  spans [0, 0.83], and the β_T-weighted data has mean E 1.31 instead of 1.61 (1.03 with the 95 %
+  quantile).
+* ``ergonomic_weight``: a factor λ on β_E. With σ = 1 bin, L_E's parameter gradient is about
+  1e-4 of the cross-entropy's at initialisation (1e-3 at σ = 8 bins), so at λ = 1 it does not
+  change what the model learns in a CPU-sized run.
+
+Measured (``experiments/layout_ablation.py``, tiny preset, 340 steps, no sampler checks): the
+thesis' weighting lowers the samples' E by 11 % against the baseline; the 95 % quantile does no
+better (10 %), and λ = 300 with σ = 4 bins raises E (+17 %): the teacher-forced L_E stays within
+0.5 % of the ground truth's E, so it is a local signal that cannot move objects far. Both
+options therefore stay off by default.
 """
 
 import dataclasses
@@ -85,7 +102,13 @@ class TrainConfig(eqx.Module):
             the range). The window then spans about ±2 bins, so v̄ moves by at most a bin or
             two from the arg-max and L_E's gradient is small beside the cross-entropy's; a wider
             window lets L_E pull on probability mass further away.
-        loss_scale: divisor mapping E(S) to the weight range [0, 1].
+        loss_scale: divisor mapping E(S) to the weight range [0, 1] (the thesis: costs lie in
+            [0, 5]).
+        loss_scale_quantile: if set, :func:`train` replaces ``loss_scale`` by this quantile of
+            the training set's ergonomic losses (:func:`data_loss_scale`), so that E(S) spans
+            [0, 1] over the data (not in the thesis; ``None`` keeps ``loss_scale``).
+        ergonomic_weight: factor λ on β_E (the thesis: 1), to give L_E a gradient comparable
+            to the cross-entropy's.
         augment: random mirroring, 90° turns and permutation of the free objects.
         seed: seed of initialisation, shuffling, augmentation and dropout.
         ergonomic_tokens: score this many randomly drawn attribute tokens per layout and step
@@ -110,6 +133,8 @@ class TrainConfig(eqx.Module):
     seed: int = eqx.field(static=True, default=0)
     ergonomic_tokens: int | None = eqx.field(static=True, default=None)
     ergonomic_mode: str = eqx.field(static=True, default="exact")
+    loss_scale_quantile: float | None = eqx.field(static=True, default=None)
+    ergonomic_weight: float = eqx.field(static=True, default=1.0)
 
     def __check_init__(self):
         if self.variant not in VARIANTS:
@@ -128,6 +153,12 @@ class TrainConfig(eqx.Module):
             )
         if self.sigma <= 0 or self.loss_scale <= 0 or self.learning_rate <= 0:
             raise RangeError("sigma, loss_scale and learning_rate must be positive")
+        if self.loss_scale_quantile is not None and not 0 < self.loss_scale_quantile <= 1:
+            raise RangeError(
+                f"loss_scale_quantile must lie in (0, 1] or be None, got {self.loss_scale_quantile}"
+            )
+        if self.ergonomic_weight < 0:
+            raise RangeError(f"ergonomic_weight must be >= 0, got {self.ergonomic_weight}")
 
 
 class TrainState(NamedTuple):
@@ -405,9 +436,11 @@ def layout_loss(
         weighted = jnp.asarray(weighting, ce.dtype) > 0
         beta_t = jnp.where(weighted, 1.0 - quality, 1.0)
         beta_e = jnp.where(weighted, quality, 1.0) * jnp.asarray(ergonomic_term, ce.dtype)
+        beta_e = beta_e * train_config.ergonomic_weight
         metrics["gt_ergo"] = jnp.mean(gt_ergo)
     else:
-        beta_t, beta_e = jnp.ones_like(ce), jnp.ones_like(ce)
+        beta_t = jnp.ones_like(ce)
+        beta_e = jnp.full_like(ce, train_config.ergonomic_weight)
     loss = jnp.mean(beta_t * ce)
     if with_ergonomic:
         token_key = jax.random.key(0) if key is None else jax.random.fold_in(key, 1)
@@ -527,6 +560,32 @@ def _metadata(config, train_config, quantizer, max_objects, room_type) -> dict:
     return metadata
 
 
+def data_loss_scale(
+    scenes: Scene,
+    quantile: float,
+    ergonomic_fn: BatchErgonomicFn = batch_ergonomic_loss,
+    batch_size: int = 64,
+) -> float:
+    """The ``quantile`` of the ergonomic losses of ``scenes`` (``loss_scale_quantile``).
+
+    Scored in chunks of ``batch_size`` (one compile); raises if the quantile is not positive.
+    """
+    n = scenes.x.shape[0]
+    score = jax.jit(ergonomic_fn)
+    losses = []
+    for start in range(0, n, batch_size):
+        idx = np.minimum(np.arange(start, start + batch_size), n - 1)  # last chunk: padded
+        chunk = jax.tree.map(lambda a, i=idx: jnp.asarray(a[i]), scenes)
+        losses.append(np.asarray(score(chunk))[: n - start])
+    scale = float(np.quantile(np.concatenate(losses), quantile))
+    if not scale > 0:
+        raise RangeError(
+            f"the {quantile} quantile of the training set's ergonomic loss is {scale}; "
+            "choose a higher loss_scale_quantile or set loss_scale"
+        )
+    return scale
+
+
 def data_sharding(devices=None) -> tuple[NamedSharding, NamedSharding]:
     """(batch-sharded, replicated) shardings over a 1-D ``"data"`` mesh of ``devices``."""
     mesh = Mesh(np.asarray(jax.devices() if devices is None else devices), ("data",))
@@ -558,7 +617,9 @@ def train(
     Args:
         train_scenes, val_scenes: batches of scenes with the same slot count N.
         config: network configuration; ``max_length`` must be ``6 N + 1`` or more.
-        train_config: optimisation settings and the loss variant (default :class:`TrainConfig`).
+        train_config: optimisation settings and the loss variant (default :class:`TrainConfig`);
+            with ``loss_scale_quantile`` set, ``loss_scale`` is resolved on ``train_scenes``
+            (the resolved value is stored in the checkpoints' settings).
         room_type: label stored with the model.
         quantizer: token quantiser (default: spanning the training set); pass the pretrained
             model's one when fine-tuning.
@@ -608,6 +669,9 @@ def train(
         jnp.asarray(quantizer.high, jnp.float32),
         quantizer.resolution,
     )
+    if train_config.loss_scale_quantile is not None:
+        scale = data_loss_scale(train_scenes, train_config.loss_scale_quantile, ergonomic_fn, batch)
+        train_config = dataclasses.replace(train_config, loss_scale=scale)
     steps_per_epoch = n_train // batch
     optimizer = make_optimizer(train_config, steps_per_epoch)
     root_key = jax.random.key(train_config.seed)
@@ -764,6 +828,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup-epochs", type=int, default=1)
     parser.add_argument("--learning-rate", type=float, default=2e-3)
     parser.add_argument("--sigma", type=float, default=1.0, help="eq. 5.10 window width, bins")
+    parser.add_argument("--ergonomic-weight", type=float, default=1.0, help="λ on β_E")
+    parser.add_argument(
+        "--loss-scale-quantile",
+        type=float,
+        default=None,
+        help="divide E(S) by this quantile of the data's E (default: by 5)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--checkpoint-dir", default=None, help="resumable run folder")
     parser.add_argument("--out", required=True, help="model file to write (.msgpack)")
@@ -776,7 +847,8 @@ def main(argv: list[str] | None = None) -> None:
     train_config = TrainConfig(
         variant=args.variant, epochs=args.epochs, warmup_epochs=args.warmup_epochs,
         learning_rate=args.learning_rate, seed=args.seed, ergonomic_mode=args.ergonomic_mode,
-        sigma=args.sigma,
+        sigma=args.sigma, ergonomic_weight=args.ergonomic_weight,
+        loss_scale_quantile=args.loss_scale_quantile,
     )  # fmt: skip
     config = preset(args.preset, max_length=sequence_length(args.max_objects) - 1)
     result = train(

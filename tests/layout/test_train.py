@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ergojax.errors import FileFormatError
-from ergojax.layout.checkpoint import load_model, save_checkpoint, save_model
+from ergojax.errors import FileFormatError, RangeError
+from ergojax.layout.checkpoint import load_checkpoint, load_model, save_checkpoint, save_model
 from ergojax.layout.costs import ergonomic_loss
 from ergojax.layout.data import synthetic_dataset
 from ergojax.layout.model import LayoutModel, init_params, preset
@@ -34,6 +34,7 @@ from ergojax.layout.train import (
     VARIANTS,
     TrainConfig,
     TrainState,
+    data_loss_scale,
     ergonomic_token_losses,
     layout_loss,
     linearised_token_losses,
@@ -48,8 +49,9 @@ CONFIG = preset("tiny", max_length=sequence_length(N) - 1)
 # the mechanics tests take the linearised L_E (one E gradient per layout: a short compile); the
 # exact eq. 5.10 path is checked on its own below and through layout_loss in the ablation test
 TRAIN_CONFIG = TrainConfig(
-    variant="full", epochs=2, warmup_epochs=1, batch_size=8, seed=1, ergonomic_mode="linear"
-)
+    variant="full", epochs=2, warmup_epochs=1, batch_size=8, seed=1, ergonomic_mode="linear",
+    loss_scale_quantile=0.9,
+)  # fmt: skip
 
 
 def stand_in_loss(scene: Scene):
@@ -220,9 +222,14 @@ def test_ablation_weights_follow_eq_5_11(data):
             ergonomic_fn=constant, with_ergonomic=True, variant_flags=flags,
         )  # fmt: skip
 
+    # λ = 3 on β_E, E(S) = 2/4: β_T = 1 - 1/2, β_E = 3/2 (full) or 3 (loss_only)
+    options = dict(ergonomic_weight=3.0, loss_scale=4.0)
+
     @jax.jit
     def static_variants(p, s):  # the four configured variants in one compile
-        return {v: loss(p, s, TrainConfig(variant=v)) for v in VARIANTS}
+        out = {v: loss(p, s, TrainConfig(variant=v)) for v in VARIANTS}
+        out.update({f"{v}*": loss(p, s, TrainConfig(variant=v, **options)) for v in VARIANTS})
+        return out
 
     shared = jax.jit(lambda p, s, flags: loss(p, s, TrainConfig(), flags)[0])
     out = {v: float(value) for v, (value, _) in static_variants(params, one).items()}
@@ -236,6 +243,23 @@ def test_ablation_weights_follow_eq_5_11(data):
     assert out["weight_only"] == pytest.approx(0.6 * ce, rel=1e-6)
     assert out["loss_only"] == pytest.approx(ce + 2.0, rel=1e-6)
     assert out["full"] == pytest.approx(0.6 * ce + 0.4 * 2.0, rel=1e-6)
+    assert out["baseline*"] == pytest.approx(ce, rel=1e-6)
+    assert out["weight_only*"] == pytest.approx(0.5 * ce, rel=1e-6)
+    assert out["loss_only*"] == pytest.approx(ce + 3 * 2.0, rel=1e-6)
+    assert out["full*"] == pytest.approx(0.5 * ce + 1.5 * 2.0, rel=1e-6)
+
+
+def test_data_loss_scale_is_the_quantile_of_the_training_set(data):
+    scenes = data[0]  # 16 layouts in chunks of 6: the last chunk is padded
+    reference = np.quantile(np.asarray(batch_stand_in_loss(scenes)), 0.9)
+    scale = data_loss_scale(scenes, 0.9, batch_stand_in_loss, batch_size=6)
+    assert scale == pytest.approx(reference, rel=1e-6)
+    with pytest.raises(RangeError, match="higher loss_scale_quantile"):
+        data_loss_scale(scenes, 0.5, lambda s: 0 * s.x[:, 0], batch_size=6)
+    with pytest.raises(RangeError, match="loss_scale_quantile"):
+        TrainConfig(loss_scale_quantile=0.0)
+    with pytest.raises(RangeError, match="ergonomic_weight"):
+        TrainConfig(ergonomic_weight=-1.0)
 
 
 def test_ergonomic_term_reaches_the_parameters():
@@ -326,6 +350,11 @@ def test_killed_run_resumes_to_the_identical_state(data, tmp_path):
     ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not list((tmp_path / "killed").glob("*.tmp"))  # no leftovers of the atomic writes
+    _, saved = load_checkpoint(
+        tmp_path / "killed" / "last.msgpack", {"state": straight.state, "best": best.params}
+    )
+    scale = data_loss_scale(data[0], 0.9, batch_stand_in_loss, batch_size=8)
+    assert saved["train_config"]["loss_scale"] == pytest.approx(scale, rel=1e-5)  # resolved
 
 
 def test_corrupt_or_mismatched_checkpoint_raises_and_keeps_the_file(data, tmp_path):

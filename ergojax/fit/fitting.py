@@ -72,10 +72,10 @@ CONTACT_BAND = 0.1  # metres
 NEIGHBOUR_PLANES = 4
 #: A sample's closest fine vertex is searched among the patches of this many nearest
 #: bounding boxes first (`_closest_fine`).
-CANDIDATE_PATCHES = 8
+CANDIDATE_PATCHES = 10
 #: Up to this fraction of the samples the box bound does not settle are searched by brute
 #: force one by one; more, and all are.
-FALLBACK_FRACTION = 0.125
+FALLBACK_FRACTION = 1 / 32
 
 
 class PatchStencils(eqx.Module):

@@ -1,5 +1,7 @@
 """The interior-point constrained least-squares solver against Clarabel, closed forms and FD."""
 
+from functools import partial
+
 import cvxpy as cp
 import jax
 import jax.numpy as jnp
@@ -140,7 +142,7 @@ def test_structured_products_give_the_dense_solution():
     # `products` replaces the dense products with G inside the iterations: the same iterates.
     A, b, G, h = (jnp.asarray(a) for a in _random_problem(3, offset=-0.5))
     P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
-    dense = inequality_qp(P, q, G, h)
+    dense = solve_lsq(A, b, G, h)  # the same QP, compiled for test_matches_clarabel
     # The products as a gather and a segment sum over G's entries, not G @ x.
     row, col = np.nonzero(np.ones(G.shape))
     values = G[row, col]
@@ -151,7 +153,7 @@ def test_structured_products_give_the_dense_solution():
     def transpose_times(z):
         return jax.ops.segment_sum(values * z[row], col, G.shape[1])
 
-    structured = inequality_qp(P, q, G, h, products=(times, transpose_times))
+    structured = jax.jit(partial(inequality_qp, products=(times, transpose_times)))(P, q, G, h)
     assert structured.status == QPStatus.SOLVED
     assert int(structured.iterations) == int(dense.iterations)
     np.testing.assert_allclose(structured.x, dense.x, rtol=1e-10, atol=1e-12)

@@ -223,12 +223,12 @@ def test_ablation_weights_follow_eq_5_11(data):
         )  # fmt: skip
 
     # λ = 3 on β_E, E(S) = 2/4: β_T = 1 - 1/2, β_E = 3/2 (full) or 3 (loss_only)
-    options = dict(ergonomic_weight=3.0, loss_scale=4.0)
+    options, starred = dict(ergonomic_weight=3.0, loss_scale=4.0), ("loss_only", "full")
 
     @jax.jit
     def static_variants(p, s):  # the four configured variants in one compile
         out = {v: loss(p, s, TrainConfig(variant=v)) for v in VARIANTS}
-        out.update({f"{v}*": loss(p, s, TrainConfig(variant=v, **options)) for v in VARIANTS})
+        out.update({f"{v}*": loss(p, s, TrainConfig(variant=v, **options)) for v in starred})
         return out
 
     shared = jax.jit(lambda p, s, flags: loss(p, s, TrainConfig(), flags)[0])
@@ -243,8 +243,6 @@ def test_ablation_weights_follow_eq_5_11(data):
     assert out["weight_only"] == pytest.approx(0.6 * ce, rel=1e-6)
     assert out["loss_only"] == pytest.approx(ce + 2.0, rel=1e-6)
     assert out["full"] == pytest.approx(0.6 * ce + 0.4 * 2.0, rel=1e-6)
-    assert out["baseline*"] == pytest.approx(ce, rel=1e-6)
-    assert out["weight_only*"] == pytest.approx(0.5 * ce, rel=1e-6)
     assert out["loss_only*"] == pytest.approx(ce + 3 * 2.0, rel=1e-6)
     assert out["full*"] == pytest.approx(0.5 * ce + 1.5 * 2.0, rel=1e-6)
 

@@ -31,9 +31,8 @@ from scipy.optimize import least_squares  # noqa: E402
 from ergojax.body import manikin, pose_body, pose_bounds, pose_vector  # noqa: E402
 from ergojax.fit import chair_control_mesh  # noqa: E402
 from ergojax.ik import pose_jacobian, pose_residual, posed_support, relax_pose  # noqa: E402
-from ergojax.ik.nearest import nearest_vertices  # noqa: E402
 from ergojax.ik.relax import _check_weights, _match, _problem  # noqa: E402
-from ergojax.mesh import vertex_normals  # noqa: E402
+from ergojax.mesh import closest_vertices, vertex_normals  # noqa: E402
 from ergojax.subdiv import catmull_clark  # noqa: E402
 
 OUTER = 8
@@ -61,7 +60,7 @@ def scipy_relaxation(body, pose, surface, support, chosen):
     V = jnp.asarray(surface[0])
     N = vertex_normals(V, jnp.asarray(surface[1]))
     residual, jacobian = jax.jit(pose_residual), jax.jit(pose_jacobian)
-    nearest = jax.jit(lambda x, p: nearest_vertices(posed_support(x, p), V)[0])
+    nearest = jax.jit(lambda x, p: closest_vertices(posed_support(x, p), V)[0])
     x, previous = np.asarray(pose), None
     # relax_pose's lift: the root translation alone, on the start's closest points.
     index = nearest(jnp.asarray(x), problem)

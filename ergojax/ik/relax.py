@@ -24,7 +24,6 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from ergojax.body import POSE_SIZE, Body, pose_bounds, pose_vector
 from ergojax.errors import ErgoJaxError, NameLookupError, RangeError, ShapeError
 from ergojax.ik.jacobians import point_moments, pose_normal_equations
-from ergojax.ik.nearest import nearest_vertices
 from ergojax.ik.residuals import (
     Correspondence,
     EnergyWeights,
@@ -36,7 +35,7 @@ from ergojax.ik.residuals import (
     relaxation_residual,
 )
 from ergojax.ik.skin import branch_order, sparse_skin
-from ergojax.mesh import check_mesh, vertex_normals
+from ergojax.mesh import check_mesh, closest_vertices, vertex_normals
 from ergojax.solvers import BoundedLM, LMStatus, bounded_least_squares
 
 JACOBIANS = ("analytic", "autodiff")
@@ -124,7 +123,7 @@ def _rematched(problem, index, surface_vertices, surface_normals):
 def _evaluate(pose, problem, surface_vertices, surface_normals) -> _Evaluation:
     """Energy terms and distances at ``pose``, closest points recomputed there."""
     vertices = posed_support(pose, problem)
-    index, distance = nearest_vertices(vertices, surface_vertices)
+    index, distance = closest_vertices(vertices, surface_vertices)
     match = _match(index, problem, surface_vertices, surface_normals)
     terms = energy_terms(vertices, pose, problem.initial_pose, match, problem.weights)
     return _Evaluation(
@@ -171,7 +170,7 @@ def _lift_residual(translation, args):
 @eqx.filter_jit
 def _start_distances(problem, surface_vertices) -> Float[Array, " m"]:
     """Distance of each supportable vertex to its closest surface vertex, at the start pose."""
-    return nearest_vertices(posed_support(problem.initial_pose, problem), surface_vertices)[1]
+    return closest_vertices(posed_support(problem.initial_pose, problem), surface_vertices)[1]
 
 
 @eqx.filter_jit

@@ -54,3 +54,15 @@ def test_point_to_plane_distance_is_signed_along_the_normal():
         offsets,
         atol=1e-12,
     )
+
+
+def test_ties_go_to_the_lowest_index():
+    rng = np.random.default_rng(0)
+    V = rng.normal(size=(300, 3))
+    V = np.concatenate([V, V[:40]])  # duplicates: equally close vertices
+    points = np.concatenate([rng.normal(size=(600, 3)), V[:40] + 1e-3, V[5:6]])
+    index, distance = closest_vertices(jnp.asarray(points), jnp.asarray(V))
+    assert int(np.asarray(index).max()) < 300  # never a duplicate's higher index
+    brute = np.linalg.norm(points[:, None, :] - V[None], axis=-1)
+    np.testing.assert_array_equal(index, brute.argmin(axis=1))
+    np.testing.assert_allclose(distance, brute.min(axis=1), rtol=0, atol=1e-12)

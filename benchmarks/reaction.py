@@ -116,7 +116,7 @@ def main():
     body = manikin(mass=75.0)
     posed = pose_body(body, "upright")
     reactions = reaction_forces(posed, lam=LAM, mu=MU)  # compile
-    ours = median_seconds(lambda: reaction_forces(posed, lam=LAM, mu=MU).force, 5)
+    ours = median_seconds(lambda: reaction_forces(posed, lam=LAM, mu=MU).force, 15)
 
     P, q, A, b, cones = thesis_qp(posed, reactions)
     settings = clarabel.DefaultSettings()
@@ -126,7 +126,7 @@ def main():
         return clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
 
     solution = clarabel_solve()
-    peer = median_seconds(clarabel_solve, 3)
+    peer = median_seconds(clarabel_solve, 7)
     objective_gap = abs(solution.obj_val - float(reactions.objective)) / abs(solution.obj_val)
 
     rng = np.random.default_rng(0)
@@ -142,7 +142,7 @@ def main():
 
     V, F = posed.vertices, posed.faces
     importance_map(V, F)
-    importance = median_seconds(lambda: importance_map(V, F), 50)
+    importance = median_seconds(lambda: importance_map(V, F), 300)
 
     print(
         json.dumps(

@@ -174,6 +174,11 @@ def _objective(qp: BlockQP, x):
     return 0.5 * jnp.sum(x * _block_times(qp.hessian, x)) + 0.5 * jnp.sum(moment**2)
 
 
+def _row_dot(a, b):
+    """``Σ_k a[k] b[k]`` for a, b [n, N] with small n, as unrolled elementwise products."""
+    return sum(a[k] * b[k] for k in range(a.shape[0]))
+
+
 def _inverse_spd(blocks):
     """Inverses of small SPD blocks [b, b, N]; closed-form cofactors for b ≤ 3."""
     b = blocks.shape[0]
@@ -233,9 +238,11 @@ def _factorize(qp: BlockQP, z, s, pair_weights) -> _Factorization:
     sigma = z / s
     weighted_cone = qp.cone * sigma[:, None]
     b = qp.hessian.shape[0]
+    # Sums over the small axes are unrolled (elementwise, so XLA fuses them into one kernel
+    # instead of one reduction each).
     phi = qp.hessian + jnp.stack(
         [
-            jnp.stack([jnp.sum(weighted_cone[:, i] * qp.cone[:, j], 0) for j in range(b)])
+            jnp.stack([_row_dot(weighted_cone[:, i], qp.cone[:, j]) for j in range(b)])
             for i in range(b)
         ]
     )
@@ -249,7 +256,7 @@ def _factorize(qp: BlockQP, z, s, pair_weights) -> _Factorization:
     g = qp.weights.shape[0] if qp.mixing is None else qp.mixing.shape[0]
     first, second = np.triu_indices(q)
     feature_gram = jnp.stack(
-        [jnp.sum(mapped[i] * qp.features[j], axis=0) for i, j in zip(first, second, strict=True)]
+        [_row_dot(mapped[i], qp.features[j]) for i, j in zip(first, second, strict=True)]
     )  # [q(q+1)/2, N]
     packed = pair_weights @ feature_gram.T  # [P, q(q+1)/2]
     # Σ_v β_a β_b Y_v for every basis pair (a, b) [p, p, q(q+1)/2]
@@ -383,7 +390,8 @@ def _certifies_infeasibility(qp: BlockQP, y, z, dual_start, tol):
         return (jnp.max(jnp.abs(combination)) <= jnp.sqrt(tol) * margin) & (margin > 0)
 
     # Only diverging multipliers can be a certificate: the check itself waits until then.
-    return jax.lax.cond(size > _INFEASIBLE_GROWTH * dual_start, certificate, lambda: jnp.asarray(False))
+    diverging = size > _INFEASIBLE_GROWTH * dual_start
+    return jax.lax.cond(diverging, certificate, lambda: jnp.asarray(False))
 
 
 def _iterate(qp: BlockQP, pair_weights, state: _State, tol) -> _State:
@@ -437,14 +445,10 @@ def _iterate(qp: BlockQP, pair_weights, state: _State, tol) -> _State:
             ),
         ),
     ).astype(jnp.int32)
-    current, residuals = jax.tree_util.tree_map(
-        lambda a, b: jnp.where(finite, a, b),
-        (new, tuple(residuals)),
-        (state.iterate, state.residuals),
-    )
+    # A non-finite iterate stops the loop (`stuck`) and the best one is returned.
     return _State(
-        current,
-        residuals,
+        new,
+        tuple(residuals),
         best,
         best_merit,
         stall,

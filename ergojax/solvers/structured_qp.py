@@ -209,14 +209,24 @@ def _pairs(qp: BlockQP):
     return qp.pairs[0], qp.pairs[1]
 
 
-def _pair_weights(qp: BlockQP):
-    """Products ``β_a β_b`` of the basis pairs [P, N] (0 on padding): constant over iterations."""
+def _pairing(qp: BlockQP):
+    """Constants of the basis pairs over the iterations: the products ``β_a β_b`` [P, N] (0 on
+    padding) and, for every (a, b) of the p × p basis, the row of the pair [p, p] (P, a zero
+    row appended to the packed sums, where the pair is skipped)."""
     first, second = _pairs(qp)
+    p = qp.weights.shape[0]
 
     def rows(index):
         return qp.weights.at[index].get(mode="fill", fill_value=0.0)
 
-    return rows(first) * rows(second)
+    if qp.pairs is None:
+        index = _symmetric_index(p)
+    else:
+        position = jnp.arange(first.shape[0], dtype=jnp.int32)
+        index = jnp.full((p, p), first.shape[0], jnp.int32)
+        index = index.at[first, second].set(position, mode="drop")
+        index = index.at[second, first].set(position, mode="drop")
+    return rows(first) * rows(second), index
 
 
 def _symmetric_index(n):
@@ -233,8 +243,9 @@ class _Factorization(eqx.Module):
     schur: tuple  # Cholesky factor of C Φ⁻¹ Cᵀ + diag(I_k, 0) (cho_factor output)
 
 
-def _factorize(qp: BlockQP, z, s, pair_weights) -> _Factorization:
+def _factorize(qp: BlockQP, z, s, pairing) -> _Factorization:
     """Factor the Newton matrix at the iterate (module docstring)."""
+    pair_weights, pair_index = pairing
     sigma = z / s
     weighted_cone = qp.cone * sigma[:, None]
     b = qp.hessian.shape[0]
@@ -260,14 +271,8 @@ def _factorize(qp: BlockQP, z, s, pair_weights) -> _Factorization:
     )  # [q(q+1)/2, N]
     packed = pair_weights @ feature_gram.T  # [P, q(q+1)/2]
     # Σ_v β_a β_b Y_v for every basis pair (a, b) [p, p, q(q+1)/2]
-    p = qp.weights.shape[0]
-    if qp.pairs is None:
-        basis = packed[_symmetric_index(p)]
-    else:
-        first, second = qp.pairs
-        basis = jnp.zeros((p, p, packed.shape[1]), packed.dtype)
-        basis = basis.at[first, second].set(packed, mode="drop")
-        basis = basis.at[second, first].set(packed, mode="drop")
+    packed = jnp.concatenate([packed, jnp.zeros_like(packed[:1])])
+    basis = packed[pair_index]
     if qp.mixing is not None:
         basis = jnp.einsum("ga,abf,hb->ghf", qp.mixing, basis, qp.mixing)
     moments = basis[:, :, _symmetric_index(q)]  # [g, g, q, q]
@@ -394,10 +399,10 @@ def _certifies_infeasibility(qp: BlockQP, y, z, dual_start, tol):
     return jax.lax.cond(diverging, certificate, lambda: jnp.asarray(False))
 
 
-def _iterate(qp: BlockQP, pair_weights, state: _State, tol) -> _State:
+def _iterate(qp: BlockQP, pairing, state: _State, tol) -> _State:
     x, y, z, s = state.iterate
     r_dual, r_primal, r_cone = state.residuals
-    factor = _factorize(qp, z, s, pair_weights)
+    factor = _factorize(qp, z, s, pairing)
     mean_gap = jnp.mean(s * z)
 
     # Predictor: the affine-scaling direction (σ = 0); it only sets the centring and the
@@ -469,7 +474,7 @@ def _active_set_scaling(z, s):
     return z, jnp.maximum(s, jnp.sqrt(jnp.finfo(s.dtype).eps) * z)
 
 
-def _polish(qp: BlockQP, pair_weights, x, y, z, s, tol):
+def _polish(qp: BlockQP, pairing, x, y, z, s, tol):
     """One Newton step on the KKT system of the active set, kept if it stays feasible.
 
     Removes the O(z/s) pull of the barrier on inactive constraints and puts active ones on
@@ -480,7 +485,7 @@ def _polish(qp: BlockQP, pair_weights, x, y, z, s, tol):
     z_active, s_scaled = _active_set_scaling(z, s)
     target = jnp.where(active, 0.0, s)
     r_dual, r_primal, r_cone = _residuals(qp, x, y, z_active, target)
-    factor = _factorize(qp, z_active, s_scaled, pair_weights)
+    factor = _factorize(qp, z_active, s_scaled, pairing)
     dx, dy, dz, _ = _direction(
         qp, factor, z_active, s_scaled, r_dual, r_primal, r_cone, jnp.zeros_like(s)
     )
@@ -521,8 +526,8 @@ def _solve_impl(qp: BlockQP, x0, max_iterations: int, tol: float) -> QPSolution:
     def keep_going(state):
         return (state.status == _RUNNING) & (state.iteration < max_iterations)
 
-    pair_weights = _pair_weights(qp)
-    state = jax.lax.while_loop(keep_going, lambda st: _iterate(qp, pair_weights, st, tol), state)
+    pairing = _pairing(qp)
+    state = jax.lax.while_loop(keep_going, lambda st: _iterate(qp, pairing, st, tol), state)
     status = jnp.where(state.status == _RUNNING, BlockQPStatus.MAX_ITERATIONS, state.status)
     # An infeasible problem returns its certificate (the current iterate), others the best.
     x, y, z, s = jax.tree_util.tree_map(
@@ -530,7 +535,7 @@ def _solve_impl(qp: BlockQP, x0, max_iterations: int, tol: float) -> QPSolution:
         state.iterate,
         state.best,
     )
-    polished = _polish(qp, pair_weights, x, y, z, s, tol)
+    polished = _polish(qp, pairing, x, y, z, s, tol)
     x, y, z, s = jax.tree_util.tree_map(
         lambda new, old: jnp.where(status == BlockQPStatus.SOLVED, new, old),
         polished,
@@ -568,7 +573,7 @@ def _solve_jvp(max_iterations, tol, primals, tangents):
     )
     # The tangent of the active-set KKT system (z > s at the solution).
     z, s = _active_set_scaling(z, s)
-    factor = _factorize(qp, z, s, _pair_weights(qp))
+    factor = _factorize(qp, z, s, _pairing(qp))
     dx, dy, dz, ds = _direction(qp, factor, z, s, r_dual, r_primal, r_cone, jnp.zeros_like(s))
     _, dobjective = jax.jvp(_objective, (qp, x), (dqp, dx))
     zero = jnp.zeros_like(solution.gap)

@@ -669,8 +669,9 @@ def solve_fit(
         )
 
     final = jax.lax.while_loop(lambda c: ~c["done"], body, carry0)
-    # The accepted step once more with live ρ and σ, for implicit derivatives: it starts at
-    # that step's solution, so it meets the tolerances before its first iteration.
+    # The accepted step once more with live ρ and σ, for implicit derivatives: its solution
+    # is that step's (the same problem, ρ and σ only live), so no interior-point iteration is
+    # compiled for it — the derivative comes from the KKT conditions there.
     solution = _step(
         problem,
         final["base_X"],
@@ -680,6 +681,7 @@ def solve_fit(
         sigma,
         settings,
         initial=final["qp"],
+        iterations=0,
     )
     X_live = final["base_X"] + final["base_alpha"] * (
         _control(solution.x, X0.shape[0]) - final["base_X"]
@@ -794,7 +796,10 @@ def _body_planes(problem: FitProblem, fine, closest) -> tuple[Int[Array, " VV"],
     whose plane it lies deepest behind (the row of the step).
     """
 
-    def search(fine, closest, sample_owner, points, normals, owner, margin):
+    def search(*arrays):
+        # The callback receives jax.Arrays: as NumPy, the loop below dispatches no XLA ops
+        # (each would compile once and cost a dispatch every call).
+        fine, closest, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
         nearest, plane = np.full((2, fine.shape[0]), -1, np.int32)
         nearest_value, plane_value = np.full((2, fine.shape[0]), np.inf)
         for body in np.unique(owner):
@@ -905,9 +910,20 @@ def _violation(lin: Linearisation) -> Float[Array, ""]:
 
 
 def _step(
-    problem, X, lin: Linearisation, tau, rho, sigma, settings: FitSettings, initial=None
+    problem,
+    X,
+    lin: Linearisation,
+    tau,
+    rho,
+    sigma,
+    settings: FitSettings,
+    initial=None,
+    iterations: int | None = None,
 ) -> ConstrainedLSQResult:
-    """Algorithm 3.1, step 4: solve the constrained least-squares problem of eq. 3.1."""
+    """Algorithm 3.1, step 4: solve the constrained least-squares problem of eq. 3.1.
+
+    ``iterations`` overrides ``settings.qp_iterations`` (0: ``initial`` is the solution).
+    """
     P, q, G, h = linearised_qp(problem, X, lin, tau, rho, sigma, settings)
     return inequality_qp(
         P,
@@ -915,7 +931,7 @@ def _step(
         G,
         h,
         tol=settings.qp_tol,
-        max_iterations=settings.qp_iterations,
+        max_iterations=settings.qp_iterations if iterations is None else iterations,
         weighted_gram=partial(_constraint_gram, problem, lin),
         initial=initial,
         products=_constraint_products(problem, lin),

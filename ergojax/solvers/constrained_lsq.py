@@ -101,7 +101,9 @@ def inequality_qp(
         G: constraint matrix [m, n].
         h: constraint bounds [m].
         tol: relative tolerance on the primal and dual residuals and the duality gap.
-        max_iterations: most interior-point iterations (usually 10–25 are taken).
+        max_iterations: most interior-point iterations (usually 10–25 are taken); 0 with
+            ``initial`` evaluates that start (its status, and the derivative at it) without
+            compiling the iterations.
         weighted_gram: ``d ↦ Gᵀ diag(d) G`` [n, n] computed from the structure of ``G`` (the
             cost of every iteration; e.g. rows that are Kronecker products of sparse stencils);
             default the dense product, m n² per iteration.
@@ -331,6 +333,9 @@ def _interior_point(
         start,
         jnp.where(converged(start), QPStatus.SOLVED, -1).astype(jnp.int32),
     )
+    if max_iterations == 0:  # the start is the answer: no iteration is compiled
+        status = jnp.where(start.status < 0, QPStatus.MAX_ITERATIONS, start.status)
+        return eqx.tree_at(lambda st: st.status, start, status.astype(jnp.int32))
     return jax.lax.while_loop(lambda st: st.status < 0, step, start)
 
 

@@ -262,6 +262,7 @@ class FitTrace(eqx.Module):
         energy: E^sds of the accepted iterates [iterations + 1]; NaN after ``accepted``.
         accepted: number of accepted steps.
         qp_status: `QPStatus` of each step's solve [iterations]; −1 for steps not taken.
+        closest: each sample's closest fine vertex at ``control_vertices`` [K].
         penetrating: samples on the wrong side of their body tangent plane at the end.
         max_penetration: the deepest such violation, metres.
         linearised_at: the iterate whose linearisation gave ``control_vertices`` [V, 3].
@@ -274,6 +275,7 @@ class FitTrace(eqx.Module):
     energy: Float[Array, " I"]
     accepted: Int[Array, ""]
     qp_status: Int[Array, " I"]
+    closest: Int[Array, " K"]
     penetrating: Int[Array, ""]
     max_penetration: Float[Array, ""]
     linearised_at: Float[Array, "V 3"]
@@ -509,7 +511,7 @@ def fit_surface(
     )
     sigma = jnp.asarray(sigma, problem.initial.dtype)
     trace = solve_fit(problem, problem.importance, sigma, settings)
-    fine, normals, distances = _surface(problem, trace.control_vertices)
+    fine, normals, distances = _surface(problem, trace.control_vertices, trace.closest)
     accepted = int(trace.accepted)
     statuses = np.asarray(trace.qp_status)[: max(accepted, 1)]
     weights = np.asarray(problem.importance)
@@ -531,10 +533,11 @@ def fit_surface(
 
 
 @jax.jit
-def _surface(problem: FitProblem, control_vertices):
+def _surface(problem: FitProblem, control_vertices, closest):
+    # ``closest`` comes from the trace (the search is compiled once, in `solve_fit`).
     fine = problem.subdivision @ control_vertices
     normals = limit_normals(control_vertices, *problem.limit_tangents)
-    distances = jnp.linalg.norm(problem.samples - fine[_closest_fine(problem, fine)], axis=1)
+    distances = jnp.linalg.norm(problem.samples - fine[closest], axis=1)
     return fine, normals, distances
 
 
@@ -701,6 +704,7 @@ def solve_fit(
         energy=final["history"],
         accepted=final["accepted"],
         qp_status=final["qp_status"],
+        closest=final_lin.closest,
         penetrating=jnp.sum(penetrating).astype(jnp.int32),
         max_penetration=jnp.maximum(0.0, -jnp.min(c)),
         linearised_at=final["base_X"],

@@ -413,9 +413,9 @@ def _iterate(qp: BlockQP, pairing, state: _State, tol) -> _State:
     centering = (gap_affine / mean_gap) ** 3
 
     # Corrector: centring plus the second-order term of the complementarity. Far from the
-    # solution (mean s z above √tol) z/s is moderate and the step needs no refinement.
+    # solution (mean s z above tol^¾) z/s is moderate and the step needs no refinement.
     r_comp = s * z + ds * dz - centering * mean_gap
-    refine = mean_gap < jnp.sqrt(tol)
+    refine = mean_gap < tol**0.75
     dx, dy, dz, ds = _direction(qp, factor, z, s, r_dual, r_primal, r_cone, r_comp, refine)
     alpha = _STEP_FRACTION * jnp.minimum(_max_step(s, ds), _max_step(z, dz))
     new = (x + alpha * dx, y + alpha * dy, z + alpha * dz, s + alpha * ds)

@@ -335,10 +335,12 @@ def relax_pose(
             r_i (v_i − v^s_i); same energy, the default converges in fewer steps
             (``ergojax.ik.residuals``).
         solver: inner solver settings; default ``BoundedLM(max_steps=40,
-            scaling="levenberg")`` (Marquardt's damping barely damps joints that barely move
-            the residual). A looser ``ftol`` (e.g. 1e-4) stops solves early (``LMStatus.COST``)
-            but makes the result sensitive to rounding: on the benchmark scene it ended at
-            energies from 7.79 to 8.16 (7.77–7.79 with the default) for 30–40 % less time.
+            scaling="levenberg", ftol=2e-5, ftol_window=5)``: Marquardt's damping barely damps
+            joints that barely move the residual; a solve stops (``LMStatus.COST``) once five
+            iterations together lowered the cost by less than 2e-5 of it. A one-step ``ftol``
+            of 1e-4 made the result sensitive to rounding (7.79 to 8.16 on the benchmark
+            scene); the five-step window at 2e-5 ends at 7.765–7.789, inside the spread that
+            a 1e-9 change of θ⁰ gives with no early stop (7.754–7.786), in 10–25 % fewer steps.
         lift_steps: most steps of the root-translation solve that moves the start rigidly
             before the loop (on the start's closest points, translation bounds honoured); 0
             starts the loop at θ⁰. The lift only changes where the loop starts: the result is
@@ -407,7 +409,8 @@ def relax_pose(
     problem = _problem(
         body, chosen, magnitudes, problem.initial_pose, energy_weights, bool(point_norm), branches
     )
-    solver = BoundedLM(max_steps=40, scaling="levenberg") if solver is None else solver
+    if solver is None:
+        solver = BoundedLM(max_steps=40, scaling="levenberg", ftol=2e-5, ftol_window=5)
     state, before, after, converged, lift_count = _relax(
         problem,
         surface_V,

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from ergojax.errors import NameLookupError, ShapeError
+from ergojax.errors import NameLookupError, RangeError, ShapeError
 
 Residual = Callable[[Float[Array, " n"], Any], Float[Array, " m"]]
 Jacobian = Callable[[Float[Array, " n"], Any], Float[Array, "m n"]]
@@ -40,7 +40,7 @@ class LMStatus(enum.IntEnum):
     """Why a bounded Levenberg–Marquardt solve stopped (``BoundedLMResult.status``)."""
 
     GRADIENT = 0  #: projected gradient below ``gtol``: a first-order (KKT) point
-    COST = 1  #: relative decrease of the cost below ``ftol``
+    COST = 1  #: relative decrease of the cost below ``ftol`` (over ``ftol_window`` iterations)
     STEP = 2  #: step below ``xtol`` relative to ``x``
     MAX_STEPS = 3  #: ``max_steps`` reached before any test passed
     NONFINITE = 4  #: the residual or Jacobian at the start is not finite
@@ -58,7 +58,12 @@ class BoundedLM(eqx.Module):
             normal matrix when the step is accepted).
         gtol: stop when ``max |x - clip(x - Jᵀr)| <= gtol`` (the projected gradient; zero exactly
             at a KKT point of the box-constrained problem).
-        ftol: stop when an accepted step lowers the cost by less than ``ftol * cost``.
+        ftol: stop when an accepted step lowers the cost by less than ``ftol * cost``, or with
+            ``ftol_window`` k > 1: when the last k iterations (ending on an accepted step)
+            together lowered it by less than ``ftol`` times the cost k iterations ago.
+        ftol_window: k of the ``ftol`` test; 1 is the one-step test of MINPACK and scipy. A
+            window makes a loose ``ftol`` robust to a single poor step (one small decrease
+            between good ones does not end the solve).
         xtol: stop when the step is shorter than ``xtol * (xtol + ||x||)``.
         initial_damping: μ₀, relative to the running maximum of ``diag(JᵀJ)`` (Marquardt scaling).
         active_tolerance: ε of the ε-active set (in units of ``x``), capped by the projected
@@ -73,6 +78,7 @@ class BoundedLM(eqx.Module):
     max_steps: int = eqx.field(static=True, default=100)
     gtol: float = eqx.field(static=True, default=1e-10)
     ftol: float = eqx.field(static=True, default=1e-12)
+    ftol_window: int = eqx.field(static=True, default=1)
     xtol: float = eqx.field(static=True, default=1e-12)
     initial_damping: float = eqx.field(static=True, default=1e-3)
     active_tolerance: float = eqx.field(static=True, default=1e-3)
@@ -196,9 +202,14 @@ def _iterate(state: _State, fn, normal_equations, args, lower, upper, solver: Bo
         damping = jnp.where(accepted, state.damping * shrink, state.damping * state.growth)
         damping = jnp.minimum(damping, _MAX_DAMPING)
         cost = jnp.where(accepted, trial_cost, state.cost)
-        cost_small = accepted & (actual <= solver.ftol * state.cost)
-        step_small = jnp.linalg.norm(step) <= solver.xtol * (solver.xtol + jnp.linalg.norm(x))
         number = state.step + 1
+        if solver.ftol_window == 1:
+            cost_small = accepted & (actual <= solver.ftol * state.cost)
+        else:  # cost_history[number - k]: the cost k iterations ago (NaN before the start)
+            earlier = state.cost_history[jnp.maximum(number - solver.ftol_window, 0)]
+            window_full = number >= solver.ftol_window
+            cost_small = accepted & window_full & (earlier - cost <= solver.ftol * earlier)
+        step_small = jnp.linalg.norm(step) <= solver.xtol * (solver.xtol + jnp.linalg.norm(x))
         return _State(
             x=jnp.where(accepted, trial, x),
             residual=jnp.where(accepted, trial_residual, state.residual),
@@ -256,6 +267,7 @@ def bounded_least_squares(
         ShapeError: ``x0`` is not a vector, the bounds do not broadcast to it, or ``fn`` does not
             return a vector (checked while tracing).
         NameLookupError: unknown ``solver.scaling``.
+        RangeError: ``solver.ftol_window`` is not a positive int.
 
     Troubleshooting:
         ``MAX_STEPS``: raise ``max_steps`` or inspect ``cost_history``; a residual with a kink (a
@@ -277,6 +289,10 @@ def bounded_least_squares(
         0.500 0.250
     """
     solver = BoundedLM() if solver is None else solver
+    if isinstance(solver.ftol_window, bool) or not isinstance(solver.ftol_window, int):
+        raise RangeError(f"ftol_window must be a positive int, got {solver.ftol_window!r}.")
+    if solver.ftol_window < 1:
+        raise RangeError(f"ftol_window must be a positive int, got {solver.ftol_window!r}.")
     if solver.scaling not in ("marquardt", "levenberg"):
         raise NameLookupError(
             f"unknown BoundedLM scaling {solver.scaling!r}; use 'marquardt' or 'levenberg'."

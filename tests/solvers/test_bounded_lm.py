@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares, lsq_linear
 
-from ergojax.errors import NameLookupError, ShapeError
+from ergojax.errors import NameLookupError, RangeError, ShapeError
 from ergojax.solvers import BoundedLM, LMStatus, bounded_least_squares
 
 COST_RTOL = 1e-6  # issue 6: final cost within 1e-6 relative of scipy's trf, or lower
@@ -191,3 +191,28 @@ def test_bad_shapes_raise_shape_error():
 def test_unknown_scaling_raises_name_lookup_error():
     with pytest.raises(NameLookupError, match="'marquardt' or 'levenberg'"):
         bounded_least_squares(rosenbrock, jnp.ones(2), -1.0, 1.0, solver=BoundedLM(scaling="x"))
+
+
+def test_windowed_ftol_stops_on_the_first_window_with_a_small_decrease():
+    """``ftol_window`` k: COST at the first accepted step whose last k iterations lowered the
+    cost by less than ftol (checked against the cost history); k = 1 is the one-step test."""
+    x0, lower, upper = jnp.array([-1.2, 1.0]), jnp.array([-2.0, -2.0]), jnp.array([0.5, 2.0])
+    k, ftol = 3, 0.1
+    result = bounded_least_squares(
+        rosenbrock, x0, lower, upper, solver=BoundedLM(ftol=ftol, ftol_window=k)
+    )
+    history = np.asarray(result.cost_history)[: int(result.num_steps) + 1]
+    small = [
+        n >= k and history[n - k] - history[n] <= ftol * history[n - k] for n in range(len(history))
+    ]
+    accepted = np.r_[False, history[1:] < history[:-1]]
+    stops = np.flatnonzero(np.asarray(small) & accepted)
+    assert int(result.status) == LMStatus.COST and bool(result.converged)
+    assert stops.size and stops[0] == int(result.num_steps)
+    one_step = BoundedLM(ftol=ftol)
+    same = BoundedLM(ftol=ftol, ftol_window=1)
+    a = bounded_least_squares(rosenbrock, x0, lower, upper, solver=one_step)
+    b = bounded_least_squares(rosenbrock, x0, lower, upper, solver=same)
+    np.testing.assert_array_equal(a.cost_history, b.cost_history)
+    with pytest.raises(RangeError, match="ftol_window"):
+        bounded_least_squares(rosenbrock, x0, lower, upper, solver=BoundedLM(ftol_window=0))

@@ -47,7 +47,13 @@ from ergojax.layout.model import preset  # noqa: E402
 from ergojax.layout.sample import SampleOptions, sample  # noqa: E402
 from ergojax.layout.scene import CATEGORY_INDEX, ROLES, Scene  # noqa: E402
 from ergojax.layout.tokens import quantizer_from_scenes, sequence_length  # noqa: E402
-from ergojax.layout.train import VARIANTS, TrainConfig, train, trim_slots  # noqa: E402
+from ergojax.layout.train import (  # noqa: E402
+    VARIANTS,
+    TrainConfig,
+    add_loss_arguments,
+    train,
+    trim_slots,
+)
 
 N = 16
 BEDROOM_FLAWS = FLAWS[:4]  # seat_faces_away needs a sofa: not in bedrooms
@@ -127,15 +133,7 @@ def main() -> None:
     parser.add_argument("--flaw-rate", type=float, default=0.5)
     parser.add_argument("--epochs", type=int, default=6)
     parser.add_argument("--learning-rate", type=float, default=2e-3)
-    parser.add_argument("--ergonomic-mode", default="linear", choices=("exact", "linear"))
-    parser.add_argument("--sigma", type=float, default=1.0, help="eq. 5.10 window width, bins")
-    parser.add_argument("--ergonomic-weight", type=float, default=1.0, help="λ on β_E")
-    parser.add_argument(
-        "--loss-scale-quantile",
-        type=float,
-        default=None,
-        help="divide E(S) by this quantile of the data's E (default: by 5)",
-    )
+    add_loss_arguments(parser)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument(
         "--thesis-variants",

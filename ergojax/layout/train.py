@@ -806,6 +806,19 @@ def trim_slots(dataset: LayoutDataset, max_objects: int) -> LayoutDataset:
     return LayoutDataset(*jax.tree.map(lambda a: a[keep], (scenes, dataset.flaws)))
 
 
+def add_loss_arguments(parser) -> None:
+    """The command-line options of the ergonomic loss (``TrainConfig`` fields of the same names)."""
+    parser.add_argument("--ergonomic-mode", default="linear", choices=("exact", "linear"))
+    parser.add_argument("--sigma", type=float, default=1.0, help="eq. 5.10 window width, bins")
+    parser.add_argument("--ergonomic-weight", type=float, default=1.0, help="λ on β_E")
+    parser.add_argument(
+        "--loss-scale-quantile",
+        type=float,
+        default=None,
+        help="divide E(S) by this quantile of the data's E (default: by 5)",
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     """Train a ``small`` model on synthetic layouts and save it (the shipped checkpoint).
 
@@ -823,18 +836,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--max-objects", type=int, default=16)
     parser.add_argument("--preset", default="small")
     parser.add_argument("--variant", default="full", choices=sorted(VARIANTS))
-    parser.add_argument("--ergonomic-mode", default="linear", choices=("exact", "linear"))
     parser.add_argument("--epochs", type=int, default=12)
     parser.add_argument("--warmup-epochs", type=int, default=1)
     parser.add_argument("--learning-rate", type=float, default=2e-3)
-    parser.add_argument("--sigma", type=float, default=1.0, help="eq. 5.10 window width, bins")
-    parser.add_argument("--ergonomic-weight", type=float, default=1.0, help="λ on β_E")
-    parser.add_argument(
-        "--loss-scale-quantile",
-        type=float,
-        default=None,
-        help="divide E(S) by this quantile of the data's E (default: by 5)",
-    )
+    add_loss_arguments(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--checkpoint-dir", default=None, help="resumable run folder")
     parser.add_argument("--out", required=True, help="model file to write (.msgpack)")

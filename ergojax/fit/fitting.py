@@ -57,6 +57,7 @@ from scipy.spatial import cKDTree
 from ergojax.errors import MeshError, RangeError, ShapeError
 from ergojax.fit.targets import FitTarget, check_targets, stack_samples
 from ergojax.mesh import closest_vertices, cotangent_laplacian, vertex_areas, vertex_normals
+from ergojax.mesh.closest import first_argmin
 from ergojax.solvers import ConstrainedLSQResult, QPStatus, inequality_qp
 from ergojax.subdiv import SparseOperator, catmull_clark_matrix, limit_matrices, limit_normals
 
@@ -868,7 +869,7 @@ def _closest_fine(problem: FitProblem, fine: Float[Array, "VV 3"]) -> Int[Array,
         candidates = order[:, :count]
         squared = jnp.sum((far[candidates] - block[:, None, None, :]) ** 2, axis=3)
         squared = squared.reshape(block.shape[0], -1)
-        best = jnp.argmin(squared, axis=1)
+        best = first_argmin(squared)
         rows = jnp.arange(block.shape[0])
         patch = candidates[rows, best // members.shape[1]]
         index = members[patch, best % members.shape[1]]

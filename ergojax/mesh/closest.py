@@ -58,18 +58,23 @@ def _closest_vertices(points, V, chunk):
     V_squared = jnp.sum(centred_V * centred_V, axis=1)
     padded = jnp.pad(points - centre, ((0, n_chunks * chunk - n_points), (0, 0)))
 
-    order = jnp.arange(V.shape[0], dtype=jnp.int32)
-
     def nearest_in_chunk(block: Float[Array, "C 3"]) -> Int[Array, " C"]:
-        # The row minimum, then the lowest index attaining it: the same result as argmin, but
-        # two plain reductions instead of XLA's variadic one (≈ 5× faster on CPU).
-        ranking = V_squared[None, :] - 2 * block @ centred_V.T
-        best = jnp.min(ranking, axis=1, keepdims=True)
-        return jnp.min(jnp.where(ranking == best, order[None, :], V.shape[0]), axis=1)
+        return first_argmin(V_squared[None, :] - 2 * block @ centred_V.T)
 
     index = jax.lax.map(nearest_in_chunk, padded.reshape(n_chunks, chunk, 3))
     index = index.reshape(-1)[:n_points]
     return index, safe_norm(points - V[index])
+
+
+def first_argmin(values: Float[Array, "N M"]) -> Int[Array, " N"]:
+    """``jnp.argmin(values, axis=1)`` (the first index attaining each row's minimum), as int32.
+
+    The row minimum, then the lowest index attaining it: two plain reductions instead of
+    XLA's variadic argmin reduce, ≈ 5× faster on CPU for the rank matrices of the searches.
+    """
+    best = jnp.min(values, axis=1, keepdims=True)
+    order = jnp.arange(values.shape[1], dtype=jnp.int32)
+    return jnp.min(jnp.where(values == best, order[None, :], values.shape[1]), axis=1)
 
 
 def point_to_plane_distances(

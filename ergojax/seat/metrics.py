@@ -9,11 +9,10 @@ distance depends on how finely the surface is sampled, and a seat whose vertices
 the walls down to the ground (ours) has about twice the edge length under the body of a flat
 patch with as many vertices — at 3.7 cm edges a body vertex resting on a face can be more
 than 3 cm from every vertex (lounge: 446 body vertices within 3 cm of our faces, 289 of
-its vertices). The average distance is to the closest surface vertex, as table 4.1 defines it.
-The
-average distance is taken over the body vertices the seat should support, wherever the surface
-is: averaged over the contact set alone it could never exceed ``contact_distance`` and would
-reward a surface for missing the body (the thesis' values, 3-10 cm, are over the supported
+its vertices). The average distance is to the closest surface vertex, as table 4.1 defines it,
+and is taken over the body vertices the seat should support, wherever the surface is: averaged
+over the contact set alone it could never exceed ``contact_distance`` and would reward a
+surface for missing the body (the thesis' values, 3-10 cm, are over the supported
 vertices).
 """
 

@@ -289,10 +289,9 @@ def bounded_least_squares(
         0.500 0.250
     """
     solver = BoundedLM() if solver is None else solver
-    if isinstance(solver.ftol_window, bool) or not isinstance(solver.ftol_window, int):
-        raise RangeError(f"ftol_window must be a positive int, got {solver.ftol_window!r}.")
-    if solver.ftol_window < 1:
-        raise RangeError(f"ftol_window must be a positive int, got {solver.ftol_window!r}.")
+    window = solver.ftol_window
+    if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+        raise RangeError(f"ftol_window must be a positive int, got {window!r}.")
     if solver.scaling not in ("marquardt", "levenberg"):
         raise NameLookupError(
             f"unknown BoundedLM scaling {solver.scaling!r}; use 'marquardt' or 'levenberg'."

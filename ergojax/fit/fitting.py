@@ -39,7 +39,10 @@ instead of K · (3V)²). The interior-point iterations apply the non-penetration
 ``n̂ ⊗ S̄_f`` patch by patch too (`_constraint_products`), not as a dense [M, 3V] matrix.
 Each sample's closest fine vertex is searched in the patches of its nearest bounding boxes,
 with an exact bound and brute force for the rest (`grouped_closest_vertices`); the plane search uses
-k-d trees on the host.
+k-d trees on the host. The early steps' interior-point solves stop at a loose tolerance
+(`FitSettings.step_tol`: ≈ 9 iterations instead of ≈ 19), the later ones at ``qp_tol``; the
+exact solve that the derivatives in ρ and σ need is compiled in but only runs where they
+are taken.
 """
 
 import dataclasses
@@ -220,7 +223,18 @@ class FitSettings(eqx.Module):
         rtol: the loop stops when a step lowers E^sds by less than this fraction.
         damping: proximal weight toward the current iterate, relative to the mean diagonal of
             the data term; keeps directions that nothing else fixes (e.g. τ = 1 and σ = 0).
-        qp_tol: tolerance of the interior-point solves.
+        qp_tol: tolerance of the loop's exact solves (see ``step_tol``).
+        step_tol: tolerance of the loop's interior-point solves until a step lowers E^sds
+            by less than ``loose_until``; from then on they use ``qp_tol``, and only such
+            solves end the loop by settling. An early step need not be exact (the line
+            search and the next linearisation absorb its error, and every iterate is
+            checked against eq. 3.1), but a loose solve stops inside the feasible set, off
+            its active constraints, so loose steps alone approach a contact slowly.
+        loose_until: see ``step_tol`` (a relative decrease of E^sds).
+        derivative_tol: tolerance of `final_solve`, the last accepted step solved again for
+            the derivatives `solve_fit` returns (only computed where they are taken). Tighter
+            than ``qp_tol``: the derivative holds the rows with z > s active, and at 1e-8
+            weakly active rows can still sit at z ≈ s (derivatives then measured 3× off).
         qp_iterations: most interior-point iterations per solve.
         line_search: most halvings of a step that would penetrate or raise E^sds; a step
             still unacceptable then ends the loop.
@@ -231,6 +245,9 @@ class FitSettings(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-4)
     damping: float = eqx.field(static=True, default=1e-8)
     qp_tol: float = eqx.field(static=True, default=1e-8)
+    step_tol: float = eqx.field(static=True, default=1e-3)
+    loose_until: float = eqx.field(static=True, default=2e-2)
+    derivative_tol: float = eqx.field(static=True, default=1e-10)
     qp_iterations: int = eqx.field(static=True, default=60)
     line_search: int = eqx.field(static=True, default=4)
 
@@ -551,10 +568,12 @@ def solve_fit(
 ) -> FitTrace:
     """Runs Algorithm 3.1 on a prepared problem; jitted, differentiable in ρ and σ.
 
-    The loop itself runs on stopped gradients; the returned control vertices are the final
-    constrained least-squares solve redone with live ρ and σ, so their derivatives are those
-    of that solve by implicit differentiation of its KKT conditions (the correspondences are
-    piecewise constant and carry no derivative).
+    The loop itself runs on stopped gradients; the returned control vertices are its last
+    accepted iterate, and their derivatives are those of that step's constrained
+    least-squares problem solved again to ``derivative_tol`` with live ρ and σ
+    (`final_solve`), by implicit differentiation of its KKT conditions (the correspondences
+    are piecewise constant and carry no derivative). The two agree to the tolerance of that
+    step's solve in the loop.
 
     Args:
         problem: from `fit_problem`.
@@ -587,12 +606,11 @@ def solve_fit(
         base_tau=tau(0),
         base_alpha=jnp.ones((), X0.dtype),
         step=jnp.zeros((), jnp.int32),
+        exact=jnp.zeros((), bool),  # whether the solves use qp_tol (else step_tol)
         accepted=jnp.zeros((), jnp.int32),
         done=jnp.zeros((), bool),
         history=jnp.full((n_iter + 1,), jnp.nan, X0.dtype).at[0].set(energy0),
         qp_status=jnp.full((n_iter,), -1, jnp.int32),
-        # (x, s, z) of the last accepted solve; the ones are a placeholder until then.
-        qp=(jnp.zeros(X0.size, X0.dtype),) + 2 * (jnp.ones(lin0.rows.shape[0], X0.dtype),),
     )
 
     def trial(X, direction, alpha, tau_next):
@@ -612,7 +630,14 @@ def solve_fit(
         step = carry["step"] + 1
         tau_next = tau(step)
         solution = _step(
-            problem, carry["X"], carry["lin"], tau_next, rho_fixed, sigma_fixed, settings
+            problem,
+            carry["X"],
+            carry["lin"],
+            tau_next,
+            rho_fixed,
+            sigma_fixed,
+            settings,
+            tol=jnp.where(carry["exact"], settings.qp_tol, settings.step_tol),
         )
         status = solution.status
         direction = _control(solution.x, X0.shape[0]) - carry["X"]
@@ -647,7 +672,8 @@ def solve_fit(
             untried,
         )
         accept = (status == QPStatus.SOLVED) & acceptable(found)
-        small = energy_old - found["energy"] <= settings.rtol * jnp.abs(energy_old)
+        decrease = (energy_old - found["energy"]) / jnp.abs(energy_old)
+        small = decrease <= settings.rtol
         # While τ still rises the energy keeps changing its meaning: do not stop early then.
         settled = (
             small & (step >= settings.tau_steps) & (found["violation"] <= PENETRATION_TOLERANCE)
@@ -663,19 +689,19 @@ def solve_fit(
             base_tau=keep(tau_next, carry["base_tau"]),
             base_alpha=keep(found["alpha"], carry["base_alpha"]),
             step=step,
+            exact=carry["exact"] | (decrease <= settings.loose_until),
             accepted=carry["accepted"] + accept.astype(jnp.int32),
-            done=~accept | settled | (step >= n_iter),
+            done=~accept | (settled & carry["exact"]) | (step >= n_iter),
             history=carry["history"]
             .at[carry["accepted"] + 1]
             .set(jnp.where(accept, found["energy"], jnp.nan)),
             qp_status=carry["qp_status"].at[step - 1].set(status),
-            qp=keep(_solver_state(solution), carry["qp"]),
         )
 
     final = jax.lax.while_loop(lambda c: ~c["done"], body, carry0)
-    # The accepted step once more with live ρ and σ, for implicit derivatives: its solution
-    # is that step's (the same problem, ρ and σ only live), so no interior-point iteration is
-    # compiled for it — the derivative comes from the KKT conditions there.
+    # The accepted step solved to derivative_tol with live ρ and σ (`final_solve`): the returned
+    # vertices carry its derivative, their value stays the iterate the loop checked, so
+    # without derivatives this solve is dead code (XLA removes it).
     solution = _step(
         problem,
         final["base_X"],
@@ -684,13 +710,12 @@ def solve_fit(
         importance,
         sigma,
         settings,
-        initial=final["qp"],
-        iterations=0,
+        tol=settings.derivative_tol,
     )
-    X_live = final["base_X"] + final["base_alpha"] * (
+    X_exact = final["base_X"] + final["base_alpha"] * (
         _control(solution.x, X0.shape[0]) - final["base_X"]
     )
-    X = jnp.where(final["accepted"] > 0, X_live, X0)
+    X = jnp.where(final["accepted"] > 0, _value_and_derivative(final["X"], X_exact), X0)
     # Samples whose fine vertex lies behind a body tangent plane (eq. 3.1's rows), counted
     # once per fine vertex, at the final iterate's own correspondences.
     final_lin = final["lin"]
@@ -726,7 +751,7 @@ def final_solve(
 
     The constrained least-squares solve of eq. 3.1 at ``trace.linearised_at`` with
     ``trace.linearisation`` and ``trace.tau``, of which the fraction ``trace.step_length`` is
-    taken. `solve_fit` ends with this computation, so its derivatives in ρ and σ are the
+    taken. `solve_fit` ends with this computation, and its derivatives in ρ and σ are the
     derivatives `solve_fit` returns. They hold the correspondences, the surface normals n^s,
     the proximal anchor and the step length fixed, so they differ from the derivative of the
     whole iteration by the (small, at convergence) change of those with the design.
@@ -735,21 +760,35 @@ def final_solve(
         The control vertices [V, 3].
     """
     X = trace.linearised_at
+    settings = settings or FitSettings()
     solution = _step(
-        problem, X, trace.linearisation, trace.tau, importance, sigma, settings or FitSettings()
+        problem,
+        X,
+        trace.linearisation,
+        trace.tau,
+        importance,
+        sigma,
+        settings,
+        tol=settings.derivative_tol,
     )
     return X + trace.step_length * (_control(solution.x, X.shape[0]) - X)
+
+
+@jax.custom_jvp
+def _value_and_derivative(value, differentiable):
+    """Returns ``value``; its derivative is that of ``differentiable`` (a nearby exact solve)."""
+    del differentiable
+    return value
+
+
+@_value_and_derivative.defjvp
+def _value_and_derivative_jvp(primals, tangents):
+    return primals[0], tangents[1]
 
 
 def _control(x: Float[Array, " n"], n_control: int) -> Float[Array, "V 3"]:
     """Control vertices from the x-, y-, z-block vector of A.1."""
     return x.reshape(3, n_control).T
-
-
-def _solver_state(solution: ConstrainedLSQResult):
-    """``(x, s, z)`` of a solve, a start for the same problem (slack kept positive)."""
-    tiny = jnp.finfo(solution.x.dtype).tiny
-    return solution.x, jnp.maximum(solution.slack, tiny), solution.multipliers
 
 
 def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
@@ -874,12 +913,11 @@ def _step(
     rho,
     sigma,
     settings: FitSettings,
-    initial=None,
-    iterations: int | None = None,
+    tol: float | Float[Array, ""] | None = None,
 ) -> ConstrainedLSQResult:
     """Algorithm 3.1, step 4: solve the constrained least-squares problem of eq. 3.1.
 
-    ``iterations`` overrides ``settings.qp_iterations`` (0: ``initial`` is the solution).
+    ``tol`` overrides ``settings.qp_tol``.
     """
     P, q, G, h = linearised_qp(problem, X, lin, tau, rho, sigma, settings)
     return inequality_qp(
@@ -887,10 +925,9 @@ def _step(
         q,
         G,
         h,
-        tol=settings.qp_tol,
-        max_iterations=settings.qp_iterations if iterations is None else iterations,
+        tol=settings.qp_tol if tol is None else tol,
+        max_iterations=settings.qp_iterations,
         weighted_gram=partial(_constraint_gram, problem, lin),
-        initial=initial,
         products=_constraint_products(problem, lin),
     )
 

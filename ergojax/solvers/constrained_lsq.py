@@ -82,7 +82,7 @@ def inequality_qp(
     G: Float[ArrayLike, "m n"],
     h: Float[ArrayLike, " m"],
     *,
-    tol: float = 1e-9,
+    tol: float | Float[ArrayLike, ""] = 1e-9,
     max_iterations: int = 60,
     weighted_gram: Callable[[Float[Array, " m"]], Float[Array, "n n"]] | None = None,
     initial: tuple[Float[Array, " n"], Float[Array, " m"], Float[Array, " m"]] | None = None,
@@ -100,7 +100,8 @@ def inequality_qp(
         q: linear term [n].
         G: constraint matrix [m, n].
         h: constraint bounds [m].
-        tol: relative tolerance on the primal and dual residuals and the duality gap.
+        tol: relative tolerance on the primal and dual residuals and the duality gap (may
+            be traced, e.g. to tighten the solves of a loop as it converges).
         max_iterations: most interior-point iterations (usually 10–25 are taken); 0 with
             ``initial`` evaluates that start (its status, and the derivative at it) without
             compiling the iterations.
@@ -249,7 +250,7 @@ def _initial_point(P, q, h, products, gram):
 
 
 def _interior_point(
-    P, q, h, products, scale_G, tol: float, max_iterations: int, gram, initial
+    P, q, h, products, scale_G, tol, max_iterations: int, gram, initial
 ) -> _State:
     m = h.shape[0]
     G_times, G_transpose_times = products

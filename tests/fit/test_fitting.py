@@ -35,7 +35,11 @@ SPHERE_RADIUS = 0.3
 FLAT_HEIGHT = 0.1
 CREASE_OFFSET = 0.12  # the two caps of the crease target sit at x = ±0.12
 N_SIDE = 15  # samples per side of the target grid
-SETTINGS = FitSettings(iterations=8)
+# The derivative check runs the loop with exact solves throughout: the loose early steps end
+# this fit at another iterate, where one row is weakly active (z ≈ 1e-9, s ≈ 1e-11 at
+# tol 1e-11) and the active-set derivative reads 0.19 % off the central differences — the
+# strict-complementarity limit of `inequality_qp`'s derivative, not a property of the loop.
+SETTINGS = FitSettings(iterations=8, step_tol=1e-8)
 # The reference solves of the central differences: at qp_tol 1e-8 the interior-point method
 # stops on the central path with the weakly active rows of this symmetric target at
 # z ≈ s ≈ 2e-5, and where it stops moves with ρ — the differences were 2.5 % off the exact

@@ -8,7 +8,7 @@ per pose: side views of our control mesh and of both fitted surfaces over the bo
 vertices coloured by contact pressure — the layout of Fig. 4.13; one ``<pose>.npz`` with the body,
 both fitted surfaces and their per-vertex contact pressures, for inspecting where the loads sit).
 
-    python experiments/seat_vs_flat.py [--poses lounge reclined] [--spacing 0.03]
+    python experiments/seat_vs_flat.py [--poses lounge reclined] [--spacing 0.03] [--sigma 1e-4]
 """
 
 import argparse
@@ -70,6 +70,7 @@ def main() -> None:
     parser.add_argument("--spacing", type=float, default=0.03)
     parser.add_argument("--levels", type=int, default=2)
     parser.add_argument("--iterations", type=int, default=4)
+    parser.add_argument("--sigma", type=float, default=1e-4, help="fit smoothing σ, both seats")
     parser.add_argument("--out", default="runs/seat_vs_flat")
     args = parser.parse_args()
     out = pathlib.Path(args.out)
@@ -79,7 +80,7 @@ def main() -> None:
     for pose in args.poses:
         try:
             ours = seat_pipeline(body, pose, jax.random.key(0), fit_levels=args.levels,
-                                 fit_iterations=args.iterations)  # fmt: skip
+                                 fit_iterations=args.iterations, fit_sigma=args.sigma)  # fmt: skip
         except UnsupportedPoseError as error:
             rows.append({"pose": pose, "method": "ours", "error": str(error)})
             write_table(rows, out)
@@ -88,7 +89,9 @@ def main() -> None:
         posed, target = ours["posed"], ours["target"]
         grid_rows, grid_cols = ours["optimized"].grid_shape
         V0, quads = flat_design(posed, target, grid_rows, grid_cols)
-        flat = fit_surface(V0, quads, target, levels=args.levels, iterations=args.iterations)
+        flat = fit_surface(
+            V0, quads, target, levels=args.levels, sigma=args.sigma, iterations=args.iterations
+        )
         flat_metrics = comfort_metrics(
             posed, flat.fine_vertices, flat.fine_quads, supported=ours["supported"]
         )

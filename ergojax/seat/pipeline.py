@@ -29,6 +29,7 @@ def seat_pipeline(
     optimize: OptimizeSettings | None = None,
     fit_levels: int = 2,
     fit_iterations: int = 4,
+    fit_sigma: float = 1e-4,
     parts: tuple[str, ...] = ("torso", "legs"),
 ) -> dict:
     """Synthesise, optimise, fit and score a seat for one pose (Fig. 4.1).
@@ -38,7 +39,9 @@ def seat_pipeline(
         pose: a pose 66-vector or a name in `ergojax.body.POSES`.
         key: `jax.random` key of the synthesis.
         synthesis, optimize: stage settings.
-        fit_levels, fit_iterations: subdivision level and steps of `fit_surface`.
+        fit_levels, fit_iterations, fit_sigma: subdivision level, steps and smoothing weight
+            σ of `fit_surface` (its default σ). Where ρ is small (an upright upper back),
+            σ decides whether the fitted backrest stays at the body (#7 note).
         parts: body parts the fitted surface supports (sec. 3.6.1). The fit holds the
             ground ring fixed: the seat stands on its ground rectangle.
 
@@ -75,6 +78,7 @@ def seat_pipeline(
         optimized.quads,
         target,
         levels=fit_levels,
+        sigma=fit_sigma,
         iterations=fit_iterations,
         fixed=np.asarray(optimized.ground),
     )

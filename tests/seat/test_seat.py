@@ -16,6 +16,7 @@ from ergojax.seat.armrests import minimal_rectangle
 from ergojax.seat.checks import body_penetration, self_intersections
 from ergojax.seat.metrics import surface_distances
 from ergojax.seat.refine import isotonic_increasing
+from ergojax.seat.template import UPPER_SEGMENTS
 
 G = 9.81
 
@@ -161,6 +162,26 @@ def test_the_lumbar_plane_rests_on_the_back_not_on_the_lap(upright_seat):
     height = (np.asarray(posed.vertices)[back] - center) @ normal
     # Behind the back, not cutting into it (the repair moved it back to clear the buttocks).
     assert height.min() > -0.03 and np.median(height) < 0.15
+
+
+def test_the_upper_back_row_touches_the_upper_back(upright_seat):
+    # Every down-facing back vertex of the upper-back row's segments (the only ones that can
+    # be contacts, `pressure.supportable`) lies within table 4.1's contact distance of the
+    # synthesised control mesh. Upright, Spine3's back faces up (none qualifies), so these
+    # are the shoulder blades. (The fitted seat of `seat_pipeline` can still lose them: its
+    # smoothing σ outweighs their small importance, see the #7 note.)
+    posed, seat = upright_seat
+    labels = np.asarray(posed.weights).argmax(1)
+    normals = np.asarray(posed.normals)
+    backward = np.array([0.0, 0.0, -1.0])  # the pose faces +z
+    carried = np.isin(labels, [SEGMENTS.index(name) for name in UPPER_SEGMENTS["upper_back"]])
+    back = carried & (normals[:, 1] < 0) & (normals @ backward > 0.3)
+    assert back.sum() >= 10
+    for segment in ("RightShoulder", "LeftShoulder"):
+        assert (back & (labels == SEGMENTS.index(segment))).any(), segment
+    V, Q = np.asarray(seat.vertices), np.asarray(seat.quads)
+    gap = surface_distances(np.asarray(posed.vertices)[back], V, Q, within=0.1)
+    assert gap.max() < 0.03
 
 
 def test_stool_seat_passes_the_output_checks(body):

@@ -98,11 +98,15 @@ class PatchStencils(eqx.Module):
         members: the fine vertices of each patch [P, F], padded with VV (a zero weight).
         columns: the control vertices of each patch's support [P, L], padded with 0.
         stencils: ``S̄[members][:, columns]`` [P, F, L], zero in the padding.
+        gram_slots: where `stencil_gram` adds each patch's upper blocks in the flattened
+            [3V, 3V] matrix [P · L · 6 · L] (one flat scatter is ≈ 2× faster than indexing
+            rows and columns).
     """
 
     members: Int[Array, "P F"]
     columns: Int[Array, "P L"]
     stencils: Float[Array, "P F L"]
+    gram_slots: Int[Array, " PL6L"]
 
     @classmethod
     def from_subdivision(
@@ -137,10 +141,15 @@ class PatchStencils(eqx.Module):
             member_array[p, : m.size] = m
             column_array[p, : c.size] = c
             stencils[p, : m.size, : c.size] = S[m][:, c].toarray()
+        n = S.shape[1]
+        offsets = np.stack(np.triu_indices(3)) * n  # the upper 3 × 3 blocks (a ≤ b)
+        rows = column_array[:, :, None, None] + offsets[0][None, None, :, None]
+        cols = column_array[:, None, None, :] + offsets[1][None, None, :, None]
         return cls(
             jnp.asarray(member_array, jnp.int32),
             jnp.asarray(column_array, jnp.int32),
             jnp.asarray(stencils, dtype),
+            jnp.asarray((rows * 3 * n + cols).reshape(-1), jnp.int32),
         )
 
 
@@ -155,7 +164,7 @@ def stencil_gram(
     """
     padded = jnp.concatenate([weights, jnp.zeros((1, 3, 3), weights.dtype)])[patches.members]
     B = patches.stencils
-    n_patches, width, n_columns = B.shape
+    n_patches, width, _ = B.shape
     # The Gram matrix is symmetric: the blocks (a, b) with a ≤ b are computed, as one batched
     # product per patch, and the rest is their transpose (the diagonal blocks are halved).
     first, second = np.triu_indices(3)
@@ -163,12 +172,9 @@ def stencil_gram(
     right = (padded[:, :, first, second] * scale[None, None, :])[..., None] * B[:, :, None, :]
     right = jax.lax.optimization_barrier(right.reshape(n_patches, width, -1))
     local = jax.lax.dot_general(B, right, (((1,), (1,)), ((0,), (0,))))  # [P, L, 6 L]
-    local = local.reshape(n_patches, n_columns, first.size, n_columns)
-    offsets = jnp.asarray(np.stack([first, second]) * n_control, patches.columns.dtype)
-    rows = patches.columns[:, :, None] + offsets[0][None, None, :]  # [P, L, 6]
-    cols = patches.columns[:, None, :] + offsets[1][None, :, None]  # [P, 6, L]
-    upper = jnp.zeros((3 * n_control, 3 * n_control), weights.dtype)
-    upper = upper.at[rows[:, :, :, None], cols[:, None, :, :]].add(local)
+    n = 3 * n_control
+    upper = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
+    upper = upper.reshape(n, n)
     return upper + upper.T
 
 

@@ -5,7 +5,9 @@ manikin (~10k vertices) in the "upright" sitting pose, torso and legs supported.
 run: the jitted `solve_fit` after compilation (median of ``--repeats``), and, as the peer, the
 same steps (each constrained least-squares problem of eq. 3.1 solved by Clarabel on the host,
 then the same line search; the linearisation and the QP assembly stay jitted JAX, so the
-difference is the solver and the loop running on the host). The thesis reports "one to
+difference is the solver and the loop running on the host; our early steps stop their
+interior-point solves at `FitSettings.step_tol`, Clarabel's stop at its default accuracy, so
+the two paths part slightly from the first step). The thesis reports "one to
 several seconds" per fit in MATLAB (sec. 3.6.1); the target here is 0.5 s. Prints one JSON
 line of medians in seconds.
 
@@ -139,6 +141,7 @@ def main() -> None:
                 "penetrating_samples": int(trace.penetrating),
                 "max_penetration_m": float(trace.max_penetration),
                 "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
+                "step_tol": SETTINGS.step_tol,
                 "max_control_difference_m": float(
                     jnp.max(jnp.abs(trace.control_vertices - X_clarabel))
                 ),

@@ -85,7 +85,6 @@ def inequality_qp(
     tol: float | Float[ArrayLike, ""] = 1e-9,
     max_iterations: int = 60,
     weighted_gram: Callable[[Float[Array, " m"]], Float[Array, "n n"]] | None = None,
-    initial: tuple[Float[Array, " n"], Float[Array, " m"], Float[Array, " m"]] | None = None,
     products: tuple[Callable[[Float[Array, " n"]], Float[Array, " m"]], Callable] | None = None,
 ) -> ConstrainedLSQResult:
     """Minimise ``½ xᵀPx + qᵀx`` subject to ``G x ≥ h`` with a primal–dual interior-point method.
@@ -102,18 +101,13 @@ def inequality_qp(
         h: constraint bounds [m].
         tol: relative tolerance on the primal and dual residuals and the duality gap (may
             be traced, e.g. to tighten the solves of a loop as it converges).
-        max_iterations: most interior-point iterations (usually 10–25 are taken); 0 with
-            ``initial`` evaluates that start (its status, and the derivative at it) without
-            compiling the iterations.
+        max_iterations: most interior-point iterations (usually 10–25 are taken).
         weighted_gram: ``d ↦ Gᵀ diag(d) G`` [n, n] computed from the structure of ``G`` (the
             cost of every iteration; e.g. rows that are Kronecker products of sparse stencils);
             default the dense product, m n² per iteration.
         products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (six of each
             per iteration; for sparse rows far cheaper than the dense m × n products, which
             are the default). The derivative and the returned residuals use ``G`` itself.
-        initial: a start ``(x, s, z)`` with ``s, z > 0``, e.g. the ``x``, ``slack`` and
-            ``multipliers`` of an earlier solve of the same or a nearby problem: a start that
-            already meets the tolerances costs no iteration. Default Mehrotra's start.
 
     Returns:
         A `ConstrainedLSQResult`.
@@ -137,7 +131,7 @@ def inequality_qp(
     P, q, G, h = (jnp.asarray(a) for a in (P, q, G, h))
     _check_shapes(P, q, G, h)
     # The iterations run on constants; the derivative comes from the KKT conditions below.
-    P0, q0, G0, h0, start = jax.lax.stop_gradient((P, q, G, h, initial))
+    P0, q0, G0, h0 = jax.lax.stop_gradient((P, q, G, h))
 
     def gram(d):
         if weighted_gram is None:
@@ -149,7 +143,7 @@ def inequality_qp(
     else:
         products = tuple(lambda v, f=f: jax.lax.stop_gradient(f(v)) for f in products)
     scale_G = 1.0 + jnp.max(jnp.abs(G0), initial=0.0)
-    state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, gram, start)
+    state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, gram)
     x = _implicit_solution(P, q, G, h, state.x, state.z, state.s)
     slack = G @ x - h
     z = state.z
@@ -249,9 +243,7 @@ def _initial_point(P, q, h, products, gram):
     return x, shift(s), shift(z)
 
 
-def _interior_point(
-    P, q, h, products, scale_G, tol, max_iterations: int, gram, initial
-) -> _State:
+def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, gram) -> _State:
     m = h.shape[0]
     G_times, G_transpose_times = products
     scale_q = 1.0 + jnp.max(jnp.abs(q), initial=0.0)
@@ -327,16 +319,13 @@ def _interior_point(
             (new.iteration, status.astype(state.status.dtype)),
         )
 
-    x, s, z = _initial_point(P, q, h, products, gram) if initial is None else initial
+    x, s, z = _initial_point(P, q, h, products, gram)
     start = point(x, s, z, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
     start = eqx.tree_at(
         lambda st: st.status,
         start,
         jnp.where(converged(start), QPStatus.SOLVED, -1).astype(jnp.int32),
     )
-    if max_iterations == 0:  # the start is the answer: no iteration is compiled
-        status = jnp.where(start.status < 0, QPStatus.MAX_ITERATIONS, start.status)
-        return eqx.tree_at(lambda st: st.status, start, status.astype(jnp.int32))
     return jax.lax.while_loop(lambda st: st.status < 0, step, start)
 
 

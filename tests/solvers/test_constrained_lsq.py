@@ -157,30 +157,3 @@ def test_structured_products_give_the_dense_solution():
     assert structured.status == QPStatus.SOLVED
     assert int(structured.iterations) == int(dense.iterations)
     np.testing.assert_allclose(structured.x, dense.x, rtol=1e-10, atol=1e-12)
-
-
-def test_zero_iterations_from_a_solution_keeps_it_and_its_derivative():
-    # max_iterations=0 evaluates the start: at a solution, the solution and the KKT derivative.
-    A, b, G, h = (jnp.asarray(a) for a in _random_problem(6, offset=-0.5))
-    P = 2.0 * A.T @ A
-
-    @jax.jit
-    def kept(b, start):
-        return inequality_qp(P, -2.0 * A.T @ b, G, h, initial=start, max_iterations=0)
-
-    full = solve_lsq(A, b, G, h)  # the same QP, compiled for test_matches_clarabel
-    start = (full.x, full.slack + 1e-300, full.multipliers)
-    solution = kept(b, start)
-    assert solution.status == QPStatus.SOLVED and int(solution.iterations) == 0
-    np.testing.assert_array_equal(solution.x, full.x)
-    # Its derivative along db against central differences of the full solve (strict
-    # complementarity, as in test_solution_derivatives_match_central_differences).
-    db = jnp.asarray(np.random.default_rng(8).normal(size=b.shape))
-    tangent = jax.jit(lambda b, db: jax.jvp(lambda b: kept(b, start).x, (b,), (db,))[1])(b, db)
-    eps = 1e-3
-    central = (solve_lsq(A, b + eps * db, G, h).x - solve_lsq(A, b - eps * db, G, h).x) / (2 * eps)
-    np.testing.assert_allclose(tangent, central, rtol=1e-5, atol=1e-6)
-    # A start that does not meet the tolerances is returned as it is, flagged.
-    rough = kept(b, (full.x + 0.1, start[1], start[2]))
-    assert rough.status == QPStatus.MAX_ITERATIONS
-    np.testing.assert_array_equal(rough.x, full.x + 0.1)

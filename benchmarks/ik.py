@@ -35,10 +35,10 @@ from ergojax.ik.relax import _check_weights, _match, _problem  # noqa: E402
 from ergojax.mesh import closest_vertices, vertex_normals  # noqa: E402
 from ergojax.subdiv import catmull_clark  # noqa: E402
 
-OUTER = 8
-INNER = 40  # the relax_pose defaults: 8 closest-point updates, 40 LM steps each; the loop
-ENERGY_TOLERANCE = 3e-3  # stops once a solve lowers the energy by less than this fraction,
-LIFT = 40  # and at most 40 steps of the root-translation lift before them
+OUTER = 16
+INNER = 20  # the relax_pose defaults: 16 closest-point updates, 20 LM steps each; the loop
+ENERGY_TOLERANCE = 3e-3  # stops once two solves in a row each lower the energy by less than
+LIFT = 80  # this fraction, and at most 80 steps of the root-translation lift before them
 
 
 def scenario():
@@ -61,7 +61,7 @@ def scipy_relaxation(body, pose, surface, support, chosen):
     N = vertex_normals(V, jnp.asarray(surface[1]))
     residual, jacobian = jax.jit(pose_residual), jax.jit(pose_jacobian)
     nearest = jax.jit(lambda x, p: closest_vertices(posed_support(x, p), V)[0])
-    x, previous = np.asarray(pose), None
+    x, previous, slow = np.asarray(pose), None, False
     # relax_pose's lift: the root translation alone, on the start's closest points.
     index = nearest(jnp.asarray(x), problem)
     start = eqx.tree_at(lambda p: p.match, problem, _match(index, problem, V, N))
@@ -99,8 +99,10 @@ def scipy_relaxation(body, pose, surface, support, chosen):
         )
         start_cost = 0.5 * float(np.sum(np.asarray(residual(jnp.asarray(x), current)) ** 2))
         x, previous = solution.x, index
-        if start_cost - solution.cost <= ENERGY_TOLERANCE * start_cost:
+        small = start_cost - solution.cost <= ENERGY_TOLERANCE * start_cost
+        if small and slow:
             break  # relax_pose's energy_tolerance
+        slow = small
     index = nearest(jnp.asarray(x), problem)
     final = eqx.tree_at(lambda p: p.match, problem, _match(index, problem, V, N))
     return x, float(np.sum(np.asarray(residual(jnp.asarray(x), final)) ** 2))
@@ -149,7 +151,7 @@ def main() -> None:
                 "energy": float(result.energy),
                 "peer": "same root-translation lift and outer loop around scipy "
                 "least_squares(method='trf', bounds) with the jitted residual and analytic "
-                "Jacobian, max_nfev = 40 per solve",
+                "Jacobian, max_nfev = 20 per solve",
                 "peer_median_s": peer_median,
                 "peer_energy": scipy_energy,
                 "ratio_peer_over_relax": peer_median / ours_median,

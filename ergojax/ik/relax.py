@@ -75,7 +75,7 @@ class RelaxResult(eqx.Module):
         energy_history: energy before the first and after each inner solve, with the closest
             points that solve used [max outer + 1]; NaN after the last.
         converged: the last inner solve converged and the outer loop settled: the closest points
-            stopped changing, or the last solve lowered the energy by less than
+            stopped changing, or the last two solves each lowered the energy by less than
             ``energy_tolerance``.
     """
 
@@ -157,6 +157,7 @@ class _OuterState(NamedTuple):
     closest: Int[Array, " m"]  # correspondences the last inner solve used (-1 before the first)
     iteration: Int[Array, ""]
     stable: Bool[Array, ""]  # the correspondences stopped changing, or the energy decreasing
+    slow: Bool[Array, ""]  # the last inner solve lowered the energy by less than the tolerance
     status: Int[Array, ""]  # LMStatus of the last inner solve
     inner_converged: Bool[Array, ""]
     inner_steps: Int[Array, " K"]
@@ -279,12 +280,15 @@ def _relax(
                 solver=solver,
             )
             start_cost = inner.cost_history[0]
+            slow = start_cost - inner.cost <= tolerance * start_cost
             return state._replace(
                 pose=inner.x,
                 closest=here.closest,
                 iteration=state.iteration + 1,
-                # New closest points that this solve could barely improve on: settled.
-                stable=start_cost - inner.cost <= tolerance * start_cost,
+                # Two solves in a row that could barely improve on new closest points: settled.
+                # (One is not enough: a short solve can gain little and the next one much.)
+                stable=slow & state.slow,
+                slow=slow,
                 status=inner.status,
                 inner_converged=inner.converged,
                 inner_steps=state.inner_steps.at[state.iteration].set(inner.num_steps),
@@ -302,6 +306,7 @@ def _relax(
             closest=jnp.full(m, -1, jnp.int32),
             iteration=jnp.asarray(0, jnp.int32),
             stable=jnp.asarray(False),
+            slow=jnp.asarray(False),
             status=jnp.asarray(LMStatus.MAX_STEPS, jnp.int32),
             inner_converged=jnp.asarray(False),
             inner_steps=jnp.zeros(outer, jnp.int32),
@@ -336,13 +341,13 @@ def relax_pose(
     b: float = 10.0,
     bounds: tuple[Float[ArrayLike, " 66"], Float[ArrayLike, " 66"]] | None = None,
     jacobian: str = "analytic",
-    outer_iterations: int = 8,
+    outer_iterations: int = 16,
     energy_tolerance: float = 3e-3,
     reach: float = 0.3,
     min_support: float = 1e-3,
     point_norm: bool = False,
     solver: BoundedLM | None = None,
-    lift_steps: int = 40,
+    lift_steps: int = 80,
 ) -> RelaxResult:
     """Relax a pose onto a surface by bounded inverse kinematics (thesis sec. 3.5).
 
@@ -372,26 +377,32 @@ def relax_pose(
         jacobian: ``"analytic"`` (thesis A.2, handed to the solver as the normal equations of
             ``pose_normal_equations``) or ``"autodiff"`` (``jax.jacfwd`` of the residual).
         outer_iterations: most closest-point updates.
-        energy_tolerance: stop the outer loop once an inner solve lowers the energy of its closest
-            points by less than this fraction (or once they stop changing); 0 runs on until
-            they are stable or ``outer_iterations`` is reached.
+        energy_tolerance: stop the outer loop once two inner solves in a row each lower the
+            energy of their closest points by less than this fraction (or once these stop
+            changing); 0 runs on until they are stable or ``outer_iterations`` is reached. With
+            one such solve as the stop, the short default solves ended some starts early (7.92
+            on the benchmark scene).
         reach: metres; supportable vertices farther than this from every surface vertex at the
             start are left out (they cannot be supported by this surface).
         min_support: relative threshold on r_i that makes a vertex supportable.
         point_norm: solve with E^dp as the m norms of sec. 3.5 instead of the 3m coordinates
             r_i (v_i − v^s_i); same energy, the default converges in fewer steps
             (``ergojax.ik.residuals``).
-        solver: inner solver settings; default ``BoundedLM(max_steps=40,
+        solver: inner solver settings; default ``BoundedLM(max_steps=20,
             scaling="levenberg", ftol=2e-5, ftol_window=5)``: Marquardt's damping barely damps
             joints that barely move the residual; a solve stops (``LMStatus.COST``) once five
             iterations together lowered the cost by less than 2e-5 of it. A one-step ``ftol``
             of 1e-4 made the result sensitive to rounding (7.79 to 8.16 on the benchmark
             scene); the five-step window at 2e-5 ends at 7.765–7.789, inside the spread that
             a 1e-9 change of θ⁰ gives with no early stop (7.754–7.786), in 10–25 % fewer steps.
+            Solves of 20 steps, re-matching the closest points between them, reach a lower
+            energy in fewer steps than solves of 40 (7.71–7.74 against 7.75–7.83 over five
+            starts on the benchmark scene, in about 0.8 times the time).
         lift_steps: most steps of the root-translation solve that moves the start rigidly
             before the loop (on the start's closest points, translation bounds honoured); 0
             starts the loop at θ⁰. The lift only changes where the loop starts: the result is
-            never worse than θ⁰.
+            never worse than θ⁰. It converges in about 60 steps on the benchmark scene; cut at
+            40, it left the loop more work (10–25 % more inner steps).
 
     Returns:
         A ``RelaxResult`` with the relaxed pose, energies and distances before and after.
@@ -461,7 +472,7 @@ def relax_pose(
     padding = problem.match.support.shape[0] - chosen.size  # _problem's padding repeats row 0
     start_index = np.concatenate([start_index, np.full(padding, start_index[0])])
     if solver is None:
-        solver = BoundedLM(max_steps=40, scaling="levenberg", ftol=2e-5, ftol_window=5)
+        solver = BoundedLM(max_steps=20, scaling="levenberg", ftol=2e-5, ftol_window=5)
     state, before, after, converged, lift_count = _relax(
         problem,
         surface_V,

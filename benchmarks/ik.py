@@ -8,8 +8,10 @@ analytic A.2 Jacobian (as its normal equations JᵀJ, Jᵀr, once per accepted s
 compilation (the whole outer loop of closest points and bounded Levenberg–Marquardt solves is one
 jitted function), and, as the peer, the same lift and outer loop in Python around
 ``scipy.optimize.least_squares(method="trf", bounds=...)`` with the same jitted residual and
-analytic Jacobian, the same bounds, closest points and step budget. Both final energies are
-reported. Prints one JSON line of medians in seconds.
+analytic Jacobian, the same bounds, closest points and step budget. Ours is timed from the
+pose and from four starts 1e-9 away (the LM step count is rounding-sensitive) and reported as
+the median over those starts; both final energies are reported. Prints one JSON line of medians
+in seconds.
 
 Run: ``python benchmarks/ik.py [--repeats N]``.
 """
@@ -17,6 +19,7 @@ Run: ``python benchmarks/ik.py [--repeats N]``.
 import argparse
 import json
 import time
+from functools import partial
 
 import jax
 
@@ -39,6 +42,7 @@ OUTER = 16
 INNER = 20  # the relax_pose defaults: 16 closest-point updates, 20 LM steps each; the loop
 ENERGY_TOLERANCE = 3e-3  # stops once two solves in a row each lower the energy by less than
 LIFT = 80  # this fraction, and at most 80 steps of the root-translation lift before them
+STARTS = 5  # ours is timed from the pose and from 4 starts 1e-9 away from it
 
 
 def scenario():
@@ -114,14 +118,20 @@ def main() -> None:
     args = parser.parse_args()
     body, pose, surface, support = scenario()
 
-    def ours():
-        result = relax_pose(body, pose, surface, support)  # the defaults above
+    def ours(start=pose):
+        result = relax_pose(body, start, surface, support)  # the defaults above
         return jax.block_until_ready(result)
 
     start = time.perf_counter()
     result = ours()
     first_call = time.perf_counter() - start
-    ours_median = median_seconds(ours, args.repeats)
+    # The number of LM steps is sensitive to rounding (a 1e-9 change of the start moves it by
+    # up to ±25 %), so one start is a lottery: the median is taken over STARTS starts too.
+    rng = np.random.default_rng(0)
+    starts = [pose] + [pose + 1e-9 * rng.normal(size=pose.shape) for _ in range(STARTS - 1)]
+    per_start = [median_seconds(partial(ours, s), args.repeats) for s in starts]
+    per_start_energy = [float(ours(s).energy) for s in starts]
+    ours_median = float(np.median(per_start))
     chosen = np.asarray(result.support)
     peer_repeats = max(1, args.repeats // 2)
     peer_runs = []  # the timed runs' (pose, energy): scipy is slow, so it is not run extra
@@ -147,6 +157,8 @@ def main() -> None:
                 "status": int(result.status),
                 "first_call_s": first_call,
                 "relax_median_s": ours_median,
+                "relax_per_start_s": per_start,
+                "energy_per_start": per_start_energy,
                 "initial_energy": float(result.initial_energy),
                 "energy": float(result.energy),
                 "peer": "same root-translation lift and outer loop around scipy "

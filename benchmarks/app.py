@@ -15,10 +15,14 @@ import json
 import statistics
 import time
 
-import numpy as np
-from _common import machine
+import jax
 
-from ergojax.app import DesignSession
+jax.config.update("jax_enable_x64", True)  # as the CLI's `ergojax app` does
+
+import numpy as np  # noqa: E402
+from _common import machine  # noqa: E402
+
+from ergojax.app import DesignSession  # noqa: E402
 
 
 def main() -> None:
@@ -36,13 +40,15 @@ def main() -> None:
     cold = time.perf_counter() - start
 
     rng = np.random.default_rng(0)
-    warm = []
+    warm, statuses, steps = [], [], []
     for _ in range(args.repeats):
         session.select([int(rng.integers(session.control_V.shape[0]))])
         session.move_selected([0.0, 0.01, 0.0])
         start = time.perf_counter()
         result = session.fit()
         warm.append(time.perf_counter() - start)
+        statuses.append(int(result.status))
+        steps.append(len(result.energy) - 1)
 
     print(
         json.dumps(
@@ -53,6 +59,9 @@ def main() -> None:
                 "iterations": session.parameters.iterations,
                 "fine_vertices": int(np.asarray(result.fine_vertices).shape[0]),
                 "warm_fit_median_s": statistics.median(warm),
+                "warm_fit_s": warm,
+                "warm_steps": steps,
+                "warm_status": statuses,  # 0: every solve SOLVED (a failed fit is fast)
                 "peer_cold_fit_s": cold,
                 "ratio_cold_over_warm": cold / statistics.median(warm),
                 "target_warm_s": 1.0,

@@ -193,6 +193,7 @@ class DesignSession:
         self.key = jax.random.key(key)
         self.entries: list[PlacedPose] = []
         self.control_V = np.zeros((0, 3))
+        self.rest_V = self.control_V
         self.quads = np.zeros((0, 4), dtype=np.int64)
         self.constraint = np.zeros(0, dtype=np.int8)
         self.selected = np.zeros(0, dtype=bool)
@@ -407,6 +408,7 @@ class DesignSession:
             )
         catmull_clark_matrix(quads, V.shape[0], 1)  # validates the topology
         self.control_V = V
+        self.rest_V = V  # the design the edits start from: its Laplacian smooths every fit
         self.quads = quads.astype(np.int64)
         self.constraint = np.full(V.shape[0], HELD, dtype=np.int8)
         self.selected = np.zeros(V.shape[0], dtype=bool)
@@ -421,14 +423,17 @@ class DesignSession:
 
     def start_flat_patch(self, rows: int = 12, cols: int = 12, *, margin: float = 0.1) -> None:
         """Start from a flat patch (`ergojax.fit.flat_patch`) under the supported parts of the
-        scenario: their footprint in x and z plus ``margin``, just below the lowest vertex that
-        needs at least half of the peak support (e.g. the buttocks of a sitter)."""
+        scenario: their footprint in x and z plus ``margin``, 1 cm below their lowest vertex
+        with ρ > 0 (a sitter's feet when the legs are supported), so that no supported part
+        pierces it: the fit then pulls it up against the body. (From a patch that cuts through
+        the body, e.g. at the buttocks of a sitter whose shanks hang below, the fit first has to
+        push it out of the legs, with steps that need not lower E^sds.)"""
         points, lows = [], []
         for index in range(len(self.entries)):
             V = np.asarray(self.posed(index).vertices)
             rho = self.importance(index)
             points.append(V[rho > 0])
-            lows.append(V[rho >= 0.5, 1].min())
+            lows.append(V[rho > 0, 1].min())
         if not points:
             raise ErgoJaxError("add a body first: the patch is placed under the bodies")
         points = np.concatenate(points)
@@ -531,7 +536,9 @@ class DesignSession:
         """Fit the control mesh to the scenario (sec. 3.4, algorithm 3.1) and keep the result.
 
         The fit starts from the current control mesh: held vertices are pulled back to where
-        they are now with weight γ, fixed vertices stay put.
+        they are now with weight γ, fixed vertices stay put. The smoothing term uses the
+        Laplacian of the design the session started from (``rest_V``), so pressing Fit again
+        smooths the same way (a fitted mesh's own operator can be degenerate).
 
         Returns:
             The `ergojax.fit.FitResult`.
@@ -551,6 +558,7 @@ class DesignSession:
             iterations=p.iterations,
             margin=p.margin,
             min_importance=p.min_importance,
+            rest_V=self.rest_V,
         )
         self.control_V = np.asarray(result.control_vertices, dtype=np.float64)
         self.last_fit_seconds = time.perf_counter() - start

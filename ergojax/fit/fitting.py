@@ -362,6 +362,7 @@ def fit_problem(
     fixed: Int[ArrayLike, " n"] | Bool[ArrayLike, " V"] | None = None,
     margin: float = 0.0,
     min_importance: float = 0.0,
+    rest_V: Float[ArrayLike, "V 3"] | None = None,
 ) -> FitProblem:
     """Builds the static part of a fit on the host and validates every input.
 
@@ -375,12 +376,17 @@ def fit_problem(
         fixed: hard-fixed control vertices, as indices or a boolean mask [V].
         margin: soft-body margin ≥ 0 (sec. 3.8.1, about 0.03 m), metres.
         min_importance: samples need ρ above this to take part.
+        rest_V: the design [V, 3] whose cotangent Laplace–Beltrami operator (weights and
+            vertex areas) L is in the smoothing term σ Σ_j ||L(v_j*)||²; default ``control_V``.
+            When a fitted design is fitted again (an interactive session), pass the design the
+            edits started from: a fitted mesh can have near-degenerate quads, whose operator
+            is huge and makes the solves fail, and each refit would smooth differently.
 
     Returns:
         A `FitProblem`.
 
     Raises:
-        ShapeError: wrong shapes or dtypes (non-quad faces included).
+        ShapeError: wrong shapes or dtypes (non-quad faces included), or JAX without x64.
         MeshError: NaN control vertices or samples, a broken control mesh, or a body that lies
             entirely behind the initial surface (flip the quads or move the body).
         RangeError: settings out of range, an empty support mask, nothing to fit.
@@ -398,6 +404,13 @@ def fit_problem(
         )
     if not np.isfinite(control_V).all():
         raise MeshError("control_V holds NaN or infinity; fix the initial design.")
+    dtype = jnp.asarray(control_V).dtype
+    if dtype != jnp.float64:
+        raise ShapeError(
+            f"the fit needs float64, but JAX computes in {dtype}: its interior-point solves "
+            "cannot reach their tolerance there (they stop with NUMERICAL_ERROR). Call "
+            "jax.config.update('jax_enable_x64', True) at the start of your script (the CLI does)."
+        )
     if not 0 <= tau_max <= 1:
         raise RangeError(f"tau_max must lie in [0, 1], got {tau_max!r}.")
     if not (np.isfinite(margin) and margin >= 0):
@@ -426,12 +439,15 @@ def fit_problem(
 
     S, fine_quads = catmull_clark_matrix(quads, n, levels)
     _, tangent1, tangent2 = limit_matrices(fine_quads, S.shape[0])
-    dtype = jnp.asarray(control_V).dtype
     V0 = jnp.asarray(control_V, dtype)
-    C = cotangent_laplacian(V0, jnp.asarray(quads))
-    areas = np.asarray(vertex_areas(V0, jnp.asarray(quads)))
+    rest = V0 if rest_V is None else jnp.asarray(_check_rest(rest_V, control_V.shape), dtype)
+    C = cotangent_laplacian(rest, jnp.asarray(quads))
+    areas = np.asarray(vertex_areas(rest, jnp.asarray(quads)))
     if (areas <= 0).any():
-        raise MeshError("the control mesh has a vertex with zero area; remove degenerate quads.")
+        raise MeshError(
+            "the control mesh (rest_V where given) has a vertex with zero area; remove "
+            "degenerate quads."
+        )
     laplacian = C.toarray() / areas[:, None]
     fine_V = S @ control_V
     _check_sides(fine_V, np.asarray(vertex_normals(jnp.asarray(fine_V), fine_quads)), scenario)
@@ -456,6 +472,15 @@ def fit_problem(
         body_normals=body_normals.astype(dtype),
         body_owner=body_owner,
     )
+
+
+def _check_rest(rest_V, shape) -> np.ndarray:
+    rest_V = np.asarray(rest_V)
+    if rest_V.shape != shape or rest_V.dtype.kind != "f":
+        raise ShapeError(f"rest_V must be float {list(shape)} like control_V, got {rest_V.shape}.")
+    if not np.isfinite(rest_V).all():
+        raise MeshError("rest_V holds NaN or infinity.")
+    return rest_V
 
 
 def _check_sides(fine_V: np.ndarray, fine_N: np.ndarray, scenario) -> None:
@@ -484,6 +509,7 @@ def fit_surface(
     iterations: int = 10,
     margin: float = 0.0,
     min_importance: float = 0.0,
+    rest_V: Float[ArrayLike, "V 3"] | None = None,
     settings: FitSettings | None = None,
 ) -> FitResult:
     """Fits a Catmull-Clark surface to posed bodies (Algorithm 3.1, eq. 3.1 and A.1).
@@ -507,6 +533,7 @@ def fit_surface(
         iterations: most steps of Algorithm 3.1.
         margin: soft-body margin (sec. 3.8.1; about 0.03 m), metres.
         min_importance: samples need ρ above this to take part.
+        rest_V: the design whose cotangent Laplacian is the smoothing operator (`fit_problem`).
         settings: further loop settings (`FitSettings`); ``iterations`` overrides its own.
 
     Returns:
@@ -532,6 +559,7 @@ def fit_surface(
         fixed=fixed,
         margin=margin,
         min_importance=min_importance,
+        rest_V=rest_V,
     )
     sigma = jnp.asarray(sigma, problem.initial.dtype)
     trace = solve_fit(problem, problem.importance, sigma, settings)

@@ -17,7 +17,7 @@ from ergojax.pressure.reaction import GRAVITY
 
 @pytest.fixture
 def session(app_body):
-    """One upright body over a flat patch just under its buttocks (importance map as ρ).
+    """One upright body over a flat patch under its feet (importance map as ρ).
 
     Function-scoped on purpose: built under the test-wide x64 setting (not a thread-local
     ``jax.enable_x64`` context), its jitted calls share compiles with the app's worker thread.
@@ -144,6 +144,11 @@ def test_quad_obj_upload(tmp_path):
 
 def test_evaluation_balances_the_body_and_maps_pressure_to_the_seat(session):
     session.set_parameters(levels=2)
+    # A flat seat 1 cm under the buttocks (start_flat_patch puts it under the feet).
+    V = session.control_V.copy()
+    buttocks = np.asarray(session.posed(0).vertices)[session.importance(0) >= 0.5]
+    V[:, 1] = buttocks[:, 1].min() - 0.01
+    session.set_control_mesh(V, session.quads)
     evaluation = session.evaluate()
     assert evaluation.notes == ()
     posed = session.posed(0)
@@ -193,6 +198,21 @@ def test_fit_brings_the_patch_to_the_supported_body(fitted, app_body):
     stiff.fit()
     stiff_move = np.linalg.norm(stiff.control_V - start, axis=1)
     assert stiff_move.mean() < 0.5 * free_move.mean()  # measured: 0.054 vs 0.214 m
+
+
+def test_pressing_fit_again_after_moving_a_vertex_keeps_solving(fitted):
+    # The designer's loop: move a control vertex, press Fit, again. Each refit starts where
+    # the last one ended, smoothed with the starting design's Laplacian (a fitted mesh's own
+    # operator can be near-degenerate: then E^sds jumped 1e5-fold and the solves failed).
+    session, result = fitted[0], fitted[1]
+    for vertex in (14, 21):
+        session.select([vertex])
+        session.move_selected([0.0, 0.01, 0.0])
+        last = float(result.energy[-1])
+        result = session.fit()
+        assert result.status == 0 and len(result.energy) > 1
+        assert float(result.energy[0]) < 3 * last  # one vertex moved by 1 cm
+        assert float(result.energy[-1]) <= float(result.energy[0])
 
 
 def test_relax_settles_the_pose_onto_the_fitted_surface(fitted):

@@ -295,6 +295,9 @@ def test_bad_input_raises():
     nan_V[3, 1] = np.nan
     with pytest.raises(MeshError, match="NaN"):
         fit_problem(nan_V, PATCH_Q, target, levels=LEVELS)
+    # In float32 the interior-point solves cannot reach their tolerance: said up front.
+    with jax.enable_x64(False), pytest.raises(ShapeError, match="jax_enable_x64"):
+        fit_problem(PATCH_V, PATCH_Q, target, levels=LEVELS)
     empty = FitTarget(target.vertices, target.normals, target.importance, jnp.zeros(225, bool))
     with pytest.raises(RangeError, match="support mask is empty"):
         fit_problem(PATCH_V, PATCH_Q, empty, levels=LEVELS)

@@ -733,23 +733,6 @@ def solve_fit(
         )
 
     final = jax.lax.while_loop(lambda c: ~c["done"], body, carry0)
-    # The accepted step solved to derivative_tol with live ρ and σ (`final_solve`): the returned
-    # vertices carry its derivative, their value stays the iterate the loop checked, so
-    # without derivatives this solve is dead code (XLA removes it).
-    solution = _step(
-        problem,
-        final["base_X"],
-        final["base_lin"],
-        final["base_tau"],
-        importance,
-        sigma,
-        settings,
-        tol=settings.derivative_tol,
-    )
-    X_exact = final["base_X"] + final["base_alpha"] * (
-        _control(solution.x, X0.shape[0]) - final["base_X"]
-    )
-    X = jnp.where(final["accepted"] > 0, _value_and_derivative(final["X"], X_exact), X0)
     # Samples whose fine vertex lies behind a body tangent plane (eq. 3.1's rows), counted
     # once per fine vertex, at the final iterate's own correspondences.
     final_lin = final["lin"]
@@ -759,8 +742,8 @@ def solve_fit(
     first = jnp.concatenate([jnp.ones((1,), bool), key[1:] != key[:-1]])
     representative = jnp.zeros_like(first).at[order].set(first)
     penetrating = representative & (c < -PENETRATION_TOLERANCE)
-    return FitTrace(
-        control_vertices=X,
+    trace = FitTrace(
+        control_vertices=final["X"],
         energy=final["history"],
         accepted=final["accepted"],
         qp_status=final["qp_status"],
@@ -772,6 +755,12 @@ def solve_fit(
         tau=final["base_tau"],
         step_length=final["base_alpha"],
     )
+    # The accepted step solved to derivative_tol with live ρ and σ (`final_solve`): the returned
+    # vertices carry its derivative, their value stays the iterate the loop checked, so
+    # without derivatives this solve is dead code (XLA removes it).
+    exact = final_solve(problem, trace, importance, sigma, settings)
+    X = jnp.where(final["accepted"] > 0, _value_and_derivative(final["X"], exact), X0)
+    return eqx.tree_at(lambda t: t.control_vertices, trace, X)
 
 
 def final_solve(
@@ -947,19 +936,16 @@ def _step(
     rho,
     sigma,
     settings: FitSettings,
-    tol: float | Float[Array, ""] | None = None,
+    tol: float | Float[Array, ""],
 ) -> ConstrainedLSQResult:
-    """Algorithm 3.1, step 4: solve the constrained least-squares problem of eq. 3.1.
-
-    ``tol`` overrides ``settings.qp_tol``.
-    """
+    """Algorithm 3.1, step 4: solve the constrained least-squares problem of eq. 3.1 to ``tol``."""
     P, q, G, h = linearised_qp(problem, X, lin, tau, rho, sigma, settings)
     return inequality_qp(
         P,
         q,
         G,
         h,
-        tol=settings.qp_tol if tol is None else tol,
+        tol=tol,
         max_iterations=settings.qp_iterations,
         weighted_gram=partial(_constraint_gram, problem, lin),
         products=_constraint_products(problem, lin),

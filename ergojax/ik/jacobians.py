@@ -30,6 +30,7 @@ from ergojax.ik.residuals import (
     posed_support,
 )
 from ergojax.ik.skin import segment_transforms, skin_vertices
+from ergojax.mesh._safe import safe_normalize
 
 _PI = 3.141592653589793
 N_SEGMENTS = len(SEGMENTS)
@@ -201,12 +202,7 @@ def vertex_terms(
     plane_weight = weights.plane * r**2 + weights.penetration * slope**2
     along_normal = weights.plane * r**2 * height + weights.penetration * slope * penetration
     pull = weights.point * r[:, None] ** 2 * offset + along_normal[:, None] * match.normals
-    direction = None
-    if point_norm:
-        squared = jnp.sum(offset * offset, axis=-1)
-        positive = squared > 0
-        distance = jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 1.0)
-        direction = jnp.where(positive[:, None], offset / distance[:, None], 0.0)
+    direction = safe_normalize(offset) if point_norm else None
     return plane_weight, pull, direction
 
 

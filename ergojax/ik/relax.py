@@ -156,7 +156,7 @@ class _OuterState(NamedTuple):
     pose: Float[Array, " 66"]
     closest: Int[Array, " m"]  # correspondences the last inner solve used (-1 before the first)
     iteration: Int[Array, ""]
-    stable: Bool[Array, ""]  # the correspondences stopped changing, or the energy decreasing
+    stable: Bool[Array, ""]  # the correspondences stopped changing, or two slow solves in a row
     slow: Bool[Array, ""]  # the last inner solve lowered the energy by less than the tolerance
     status: Int[Array, ""]  # LMStatus of the last inner solve
     inner_converged: Bool[Array, ""]

@@ -27,6 +27,7 @@ from jaxtyping import Array, Float
 
 from ergojax.body import EULER_ORDERS, forward_kinematics
 from ergojax.ik.skin import SparseSkin, skin_vertices
+from ergojax.mesh._safe import safe_norm
 
 _PI = 3.141592653589793
 
@@ -121,12 +122,6 @@ def pose_residual(pose: Float[Array, " 66"], problem: RelaxationProblem) -> Floa
     )
 
 
-def _safe_norm(x: Float[Array, "m 3"]) -> Float[Array, " m"]:
-    squared = jnp.sum(x * x, axis=-1)
-    positive = squared > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
-
-
 def plane_distances(vertices: Float[Array, "m 3"], match: Correspondence) -> Float[Array, " m"]:
     """Signed distances ``n^s_i · v_i − d^s_i`` of the body vertices to the tangent planes."""
     return jnp.sum(match.normals * vertices, axis=-1) - match.offsets
@@ -161,7 +156,7 @@ def relaxation_residual(
     height = plane_distances(vertices, match)
     offset = vertices - match.targets
     if point_norm:
-        point = r * _safe_norm(offset)
+        point = r * safe_norm(offset)
     else:
         point = (r[:, None] * offset).reshape(-1)
     plane = r * height

@@ -39,9 +39,9 @@ fine vertex's row of S̄ only touches the 16 control vertices of its patch (more
 extraordinary vertices): `PatchStencils` sums them patch by patch (V · 16² · 9 products
 instead of K · (3V)²). The interior-point iterations apply the non-penetration rows
 ``n̂ ⊗ S̄_f`` patch by patch too (`_constraint_products`), not as a dense [M, 3V] matrix.
-Each sample's closest fine vertex is searched in the patches of its nearest bounding boxes
-(4, then 10 where 4 cannot prove it), with an exact bound and brute force for the rest
-(`grouped_closest_vertices`); the plane search uses k-d trees on the host. The early steps'
+Each sample's closest fine vertex and the fine vertices' planes come from one host search
+with k-d trees (`_host_search`: ≈ 12 ms a linearisation on the benchmark, where the patch-box
+search of `grouped_closest_vertices` in XLA took ≈ 18 ms on its own). The early steps'
 interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 7–9 iterations
 instead of ≈ 16–17 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
 derivatives in ρ and σ need is compiled in but only runs where they are taken.
@@ -61,12 +61,7 @@ from scipy.spatial import cKDTree
 
 from ergojax.errors import MeshError, RangeError, ShapeError
 from ergojax.fit.targets import FitTarget, check_targets, stack_samples
-from ergojax.mesh import (
-    cotangent_laplacian,
-    grouped_closest_vertices,
-    vertex_areas,
-    vertex_normals,
-)
+from ergojax.mesh import cotangent_laplacian, vertex_areas, vertex_normals
 from ergojax.solvers import ConstrainedLSQResult, QPStatus, inequality_qp
 from ergojax.subdiv import SparseOperator, catmull_clark_matrix, limit_matrices, limit_normals
 
@@ -80,15 +75,6 @@ CONTACT_BAND = 0.1  # metres
 #: re-associated constraint of eq. 3.1 still holds (one plane leaves mm-deep violations in
 #: the creases of a body, where neighbouring sample planes disagree).
 NEIGHBOUR_PLANES = 4
-#: A sample's closest fine vertex is searched among the patches of this many nearest
-#: bounding boxes first, and of `CANDIDATE_PATCHES` where that search cannot prove it
-#: (`ergojax.mesh.closest.grouped_closest_vertices`): 4 prove 77-91 % of the benchmark's
-#: samples, 10 all but ≈ 1 %.
-FIRST_PATCHES = 4
-CANDIDATE_PATCHES = 10
-#: Up to this fraction of the samples the box bound does not settle are searched by brute
-#: force one by one; more, and all are.
-FALLBACK_FRACTION = 1 / 32
 
 
 class PatchStencils(eqx.Module):
@@ -838,17 +824,7 @@ def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
     """
     fine = problem.subdivision @ X
     fine_normals = vertex_normals(fine, problem.fine_quads)
-    # Inside XLA: a host k-d tree here crashed the process (segmentation fault) on a
-    # synthesised seat (``seat_pipeline``'s fit).
-    closest, _ = grouped_closest_vertices(
-        problem.samples,
-        fine,
-        problem.patches.members,
-        count=CANDIDATE_PATCHES,
-        fallback=FALLBACK_FRACTION,
-        first=FIRST_PATCHES,
-    )
-    nearest, plane = _body_planes(problem, fine, closest)
+    closest, nearest, plane = _host_search(problem, fine)
 
     def value(sample):
         offset = fine - problem.body_points[sample]
@@ -871,20 +847,26 @@ def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
     )
 
 
-def _body_planes(problem: FitProblem, fine, closest) -> tuple[Int[Array, " VV"], ...]:
-    """For each fine vertex, the body points whose tangent planes constrain it (−1: none).
+def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array, " VV"], ...]:
+    """Each sample's closest fine vertex, and the body points constraining each fine vertex.
 
-    A host search (`jax.pure_callback`) with one k-d tree per body over its supported
-    surface (``problem.body_points``), for the bodies the vertex is matched to or lies within
-    `CONTACT_BAND` of: the closest body point of the body the vertex lies deepest behind
-    (eq. 3.1), and, of the `NEIGHBOUR_PLANES` closest points of every such body, the one
-    whose plane it lies deepest behind (the row of the step).
+    One host search (`jax.pure_callback`) with k-d trees. The closest fine vertex of every
+    sample (Algorithm 3.1, step 2) comes from a tree over the fine vertices, built anew each
+    call (sliding-midpoint splits: 0.6 ms instead of 1.4 ms for median splits, and no
+    slow build on the coplanar grid of a flat initial design). The planes come from one tree
+    per body over its supported surface (``problem.body_points``), for the bodies the vertex
+    is matched to or lies within `CONTACT_BAND` of (−1: none): the closest body point of the
+    body the vertex lies deepest behind (eq. 3.1), and, of the `NEIGHBOUR_PLANES` closest
+    points of every such body, the one whose plane it lies deepest behind (the row of the
+    step). Returns ``(closest [K], nearest [VV], plane [VV])``.
     """
 
     def search(*arrays):
         # The callback receives jax.Arrays: as NumPy, the loop below dispatches no XLA ops
         # (each would compile once and cost a dispatch every call).
-        fine, closest, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
+        fine, samples, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
+        tree = cKDTree(fine, balanced_tree=False, compact_nodes=False)
+        closest = tree.query(samples)[1].astype(np.int32)
         n_fine = fine.shape[0]
         rows = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
@@ -904,20 +886,23 @@ def _body_planes(problem: FitProblem, fine, closest) -> tuple[Int[Array, " VV"],
                 better = candidate & (value[rows, pick] < best_value)
                 best[better] = index[rows, pick][better]
                 best_value[better] = value[rows, pick][better]
-        # Two separate buffers: rows of one array would share memory with each other.
-        return nearest.copy(), plane.copy()
+        # Separate buffers: rows of one array would share memory with each other.
+        return closest, nearest.copy(), plane.copy()
 
-    shape = jax.ShapeDtypeStruct(fine.shape[:1], jnp.int32)
+    shapes = (
+        jax.ShapeDtypeStruct(problem.samples.shape[:1], jnp.int32),
+        jax.ShapeDtypeStruct(fine.shape[:1], jnp.int32),
+        jax.ShapeDtypeStruct(fine.shape[:1], jnp.int32),
+    )
     arguments = (
+        problem.samples,
         problem.owner,
         problem.body_points,
         problem.body_normals,
         problem.body_owner,
         problem.margin,
     )
-    return jax.pure_callback(
-        search, (shape, shape), fine, closest, *arguments, vmap_method="sequential"
-    )
+    return jax.pure_callback(search, shapes, fine, *arguments, vmap_method="sequential")
 
 
 @lru_cache(maxsize=8)

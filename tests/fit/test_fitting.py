@@ -24,8 +24,7 @@ from ergojax.fit import (
     flat_patch,
     solve_fit,
 )
-from ergojax.fit.fitting import CANDIDATE_PATCHES, FALLBACK_FRACTION, FIRST_PATCHES
-from ergojax.mesh import grouped_closest_vertices
+from ergojax.fit.fitting import linearise
 from ergojax.solvers import QPStatus
 
 LEVELS = 2
@@ -126,26 +125,19 @@ def test_flat_patch_converges_to_flat_bottomed_target():
     assert result.penetrating_samples == 0
 
 
-def test_closest_fine_vertices_match_a_kd_tree():
-    search = jax.jit(
-        functools.partial(
-            grouped_closest_vertices,
-            count=CANDIDATE_PATCHES,
-            fallback=FALLBACK_FRACTION,
-            first=FIRST_PATCHES,
-        )
-    )
-    # The fit's patch-box search (grouped by control patch) against an exact k-d tree, on a
-    # crumpled surface (samples near and far, boxes overlapping) where its bound often fails.
+def test_closest_fine_vertices_match_brute_force():
+    # The host search (k-d trees) against every sample-to-fine-vertex distance, on a crumpled
+    # surface (samples near and far, patches overlapping).
     problem = fit_problem(PATCH_V, PATCH_Q, sphere_target(), levels=LEVELS)
+    search = jax.jit(linearise)
     rng = np.random.default_rng(0)
     for scale in (0.0, 0.02, 0.2):
         X = problem.initial + scale * rng.standard_normal(problem.initial.shape)
-        fine = problem.subdivision @ X
-        found, _ = search(problem.samples, fine, problem.patches.members)
-        distance, _ = cKDTree(np.asarray(fine)).query(np.asarray(problem.samples))
-        mine = np.linalg.norm(np.asarray(problem.samples - fine[found]), axis=1)
-        np.testing.assert_allclose(mine, distance, rtol=0, atol=1e-12)
+        fine = np.asarray(problem.subdivision @ X)
+        found = np.asarray(search(problem, X).closest)
+        distances = np.linalg.norm(np.asarray(problem.samples)[:, None] - fine[None], axis=2)
+        mine = distances[np.arange(len(found)), found]
+        np.testing.assert_allclose(mine, distances.min(axis=1), rtol=0, atol=1e-12)
 
 
 def test_energy_never_increases_and_falls(sphere_fit):

@@ -13,6 +13,7 @@ function.
 
 import dataclasses
 import warnings
+from functools import cached_property, lru_cache, partial
 from typing import NamedTuple
 
 import equinox as eqx
@@ -34,7 +35,7 @@ from ergojax.ik.residuals import (
     posed_support,
     relaxation_residual,
 )
-from ergojax.ik.skin import branch_order, sparse_skin
+from ergojax.ik.skin import SparseSkin, branch_order, sparse_skin
 from ergojax.mesh import check_mesh, grouped_closest_vertices, vertex_groups, vertex_normals
 from ergojax.mesh._safe import safe_norm
 from ergojax.mesh.closest import closest_in_groups, redo_unproven
@@ -488,34 +489,33 @@ def relax_pose(
         )
     energy_weights = _check_weights(weights, a, b, dtype)
     surface_V, surface_F = surface
-    check_mesh(surface_V, surface_F)
-    surface_V = jnp.asarray(surface_V, dtype)
-    surface_N = vertex_normals(surface_V, jnp.asarray(surface_F))
+    surface_V, surface_N, groups = _surface(_frozen(surface_V), _frozen(surface_F), dtype.str)
     magnitudes = _check_support(support, body.rest_vertices.shape[0])
     if not (np.isfinite(reach) and reach > 0):
         raise RangeError(f"reach must be a positive distance in metres, got {reach!r}.")
     if not (0.0 <= min_support < 1.0):
         raise RangeError(f"min_support must lie in [0, 1), got {min_support!r}.")
-    chosen = np.flatnonzero(magnitudes > min_support * magnitudes.max())
-
-    problem = _problem(body, chosen, magnitudes, jnp.asarray(clamped, dtype), energy_weights)
-    groups = jnp.asarray(vertex_groups(np.asarray(surface_V), size=SEARCH_GROUP_SIZE))
+    candidates = np.flatnonzero(magnitudes > min_support * magnitudes.max())
+    rest_vertices, skin_weights = np.asarray(body.rest_vertices), np.asarray(body.weights)
+    skin = _candidate_skin(
+        _frozen(rest_vertices[candidates]),
+        _frozen(skin_weights[candidates]),
+        _frozen(magnitudes[candidates]),
+    )
+    problem = _padded_problem(skin.everything, body, jnp.asarray(clamped, dtype), energy_weights)
     start_index, start_distance = map(np.asarray, _start_matches(problem, surface_V, groups))
-    within = start_distance[: chosen.size] <= reach
+    within = start_distance[: candidates.size] <= reach
     if not within.any():
         raise RangeError(
             f"no supportable vertex lies within reach={reach} m of the surface (closest: "
-            f"{start_distance[: chosen.size].min():.3f} m); move the surface or the pose closer, "
-            "or raise reach."
+            f"{start_distance[: candidates.size].min():.3f} m); move the surface or the pose "
+            "closer, or raise reach."
         )
-    chosen = chosen[within]
-    order, branches = branch_order(np.asarray(body.weights)[chosen])
-    chosen = chosen[order]  # each body branch's rows together: JᵀJ from small dense blocks
-    problem = _problem(
-        body, chosen, magnitudes, problem.initial_pose, energy_weights, bool(point_norm), branches
-    )
-    start_index = start_index[: within.size][within][order]
-    padding = problem.match.support.shape[0] - chosen.size  # _problem's padding repeats row 0
+    rows = skin.within(within.tobytes(), bool(point_norm))
+    chosen = candidates[rows.order]  # each body branch's rows together: JᵀJ from small blocks
+    problem = _padded_problem(rows, body, problem.initial_pose, energy_weights)
+    start_index = start_index[rows.order]
+    padding = problem.match.support.shape[0] - chosen.size  # the padding repeats row 0
     start_index = np.concatenate([start_index, np.full(padding, start_index[0])])
     if solver is None:
         solver = BoundedLM(max_steps=20, scaling="levenberg", ftol=2e-5, ftol_window=5)
@@ -534,6 +534,19 @@ def relax_pose(
         lift_steps,
     )
     m = chosen.size
+    closest, distance, plane_distance, initial_distance, initial_plane_distance, weights_used = (
+        _unpadded(
+            (
+                after.closest,
+                after.distance,
+                after.plane_distance,
+                before.distance,
+                before.plane_distance,
+                problem.match.support,
+            ),
+            m,
+        )
+    )
     return RelaxResult(
         pose=state.pose,
         initial_pose=problem.initial_pose,
@@ -542,18 +555,121 @@ def relax_pose(
         terms=after.terms,
         initial_terms=before.terms,
         support=jnp.asarray(chosen, jnp.int32),
-        support_weights=problem.match.support[:m],
-        closest=after.closest[:m],
-        distance=after.distance[:m],
-        plane_distance=after.plane_distance[:m],
-        initial_distance=before.distance[:m],
-        initial_plane_distance=before.plane_distance[:m],
+        support_weights=weights_used,
+        closest=closest,
+        distance=distance,
+        plane_distance=plane_distance,
+        initial_distance=initial_distance,
+        initial_plane_distance=initial_plane_distance,
         status=state.status,
         lift_steps=lift_count,
         outer_iterations=state.iteration,
         inner_steps=state.inner_steps,
         energy_history=state.energy_history,
         converged=converged,
+    )
+
+
+@partial(jax.jit, static_argnums=1)
+def _unpadded(arrays, m):
+    """The first ``m`` rows of each array: the support without ``_problem``'s padding."""
+    return tuple(array[:m] for array in arrays)
+
+
+def _frozen(array) -> tuple[str, tuple[int, ...], bytes]:
+    """A host array as a hashable key: dtype, shape and bytes (for the caches below)."""
+    array = np.ascontiguousarray(array)
+    return array.dtype.str, array.shape, array.tobytes()
+
+
+def _thawed(key: tuple[str, tuple[int, ...], bytes]) -> np.ndarray:
+    dtype, shape, data = key
+    return np.frombuffer(data, dtype).reshape(shape)
+
+
+# Host preprocessing that depends on the surface, or on the body and support, alone is kept for
+# the next call with the same arrays (keyed on their bytes, so equal inputs give equal results):
+# a caller relaxing many poses onto one surface pays the validation, search groups, skin and
+# transfers once. Pure data; the compiled loop is the same either way.
+@lru_cache(maxsize=4)
+def _surface(vertices, faces, dtype: str):
+    """Validated surface on the device: vertices, vertex normals and the search groups."""
+    V, F = _thawed(vertices), _thawed(faces)
+    check_mesh(V, F)
+    surface_V = jnp.asarray(V, dtype)
+    groups = vertex_groups(np.asarray(surface_V), size=SEARCH_GROUP_SIZE)
+    return surface_V, vertex_normals(surface_V, jnp.asarray(F)), jnp.asarray(groups)
+
+
+class _Rows(NamedTuple):
+    """Support rows ready for ``_padded_problem``: skin and magnitudes padded to ``_PAD``."""
+
+    order: np.ndarray  # the candidates these rows are, in this order
+    skin: SparseSkin
+    support: Float[Array, " p"]
+    point_norm: bool
+    branches: tuple | None
+
+
+class _CandidateSkin:
+    """The supportable vertices' skin for one body and support (host, built once, cached)."""
+
+    def __init__(self, rest_vertices, skin_weights, magnitudes):
+        self.rest_vertices = rest_vertices
+        self.skin_weights = skin_weights
+        self.magnitudes = magnitudes
+        self._within = {}
+
+    @cached_property
+    def everything(self) -> _Rows:
+        """Every candidate, in the given order (the start's closest-point search)."""
+        return self.rows(np.arange(self.magnitudes.size), False, None)
+
+    def rows(self, order, point_norm, branches) -> _Rows:
+        """The candidates ``order``, padded with copies of the first (support 0)."""
+        padded = -(-order.size // _PAD) * _PAD
+        rows = np.concatenate([order, np.full(padded - order.size, order[0])])
+        support = np.zeros(padded)
+        support[: order.size] = self.magnitudes[order]
+        skin = sparse_skin(self.rest_vertices[rows], self.skin_weights[rows])
+        dtype = self.rest_vertices.dtype
+        return _Rows(order, skin, jnp.asarray(support, dtype), point_norm, branches)
+
+    def within(self, mask: bytes, point_norm: bool) -> _Rows:
+        """The candidates of ``mask`` (within reach), sorted by body branch."""
+        key = (mask, point_norm)
+        if key not in self._within:
+            if len(self._within) == 8:  # the oldest goes: poses whose reach differs
+                self._within.pop(next(iter(self._within)))
+            kept = np.flatnonzero(np.frombuffer(mask, bool))
+            order, branches = branch_order(self.skin_weights[kept])
+            self._within[key] = self.rows(kept[order], point_norm, branches)
+        return self._within[key]
+
+
+@lru_cache(maxsize=4)
+def _candidate_skin(rest_vertices, skin_weights, magnitudes) -> _CandidateSkin:
+    return _CandidateSkin(_thawed(rest_vertices), _thawed(skin_weights), _thawed(magnitudes))
+
+
+def _padded_problem(rows: _Rows, body, initial_pose, energy_weights) -> RelaxationProblem:
+    """The relaxation data of ``rows``, correspondences zero (``_relax`` sets them)."""
+    padded = rows.support.shape[0]
+    zeros = jnp.zeros((padded, 3), rows.support.dtype)
+    return RelaxationProblem(
+        skin=rows.skin,
+        rest_joints=body.rest_joints,
+        initial_pose=initial_pose,
+        match=Correspondence(
+            targets=zeros,
+            normals=zeros,
+            offsets=jnp.zeros(padded, rows.support.dtype),
+            support=rows.support,
+        ),
+        weights=energy_weights,
+        point_norm=rows.point_norm,
+        euler_orders=body.euler_orders,
+        branches=rows.branches,
     )
 
 
@@ -564,29 +680,11 @@ def _problem(
 
     ``branches``: those of ``branch_order`` for ``chosen`` (already in that order), or ``None``.
     """
-    padded = -(-chosen.size // _PAD) * _PAD
-    rows = np.concatenate([chosen, np.full(padded - chosen.size, chosen[0])])
-    support = np.zeros(padded)
-    support[: chosen.size] = magnitudes[chosen]
-    dtype = body.rest_vertices.dtype
-    zeros = jnp.zeros((padded, 3), dtype)
-    # Host gathers: jnp indexing would dispatch a gather per array on every call.
-    skin = sparse_skin(np.asarray(body.rest_vertices)[rows], np.asarray(body.weights)[rows])
-    return RelaxationProblem(
-        skin=skin,
-        rest_joints=body.rest_joints,
-        initial_pose=initial_pose,
-        match=Correspondence(
-            targets=zeros,
-            normals=zeros,
-            offsets=jnp.zeros(padded, dtype),
-            support=jnp.asarray(support, dtype),
-        ),
-        weights=energy_weights,
-        point_norm=point_norm,
-        euler_orders=body.euler_orders,
-        branches=branches,
+    skin = _CandidateSkin(
+        np.asarray(body.rest_vertices)[chosen], np.asarray(body.weights)[chosen], magnitudes[chosen]
     )
+    rows = skin.rows(np.arange(chosen.size), point_norm, branches)
+    return _padded_problem(rows, body, initial_pose, energy_weights)
 
 
 def _check_pose(body, pose) -> np.ndarray:

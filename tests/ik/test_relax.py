@@ -95,6 +95,25 @@ def test_bounds_are_honoured_exactly(relaxed, table):
     assert moved[:63].any()  # the angles did the work
 
 
+def test_repeated_calls_give_the_same_result_and_see_arrays_changed_in_place(body, table, relaxed):
+    """relax_pose keeps its host preprocessing for equal inputs (keyed on their values): a
+    repeated call returns the first call's result bit for bit, and arrays changed in place
+    between calls are seen as the new values they are."""
+    pose, (V, F), support, bounds = table
+    surface_V, magnitudes = V.copy(), support.copy()
+    with jax.enable_x64(True):
+        again = relax_pose(body, pose, (surface_V, F), magnitudes, bounds=bounds)
+        surface_V[:, 1] -= 0.01  # the table 1 cm lower, same array object
+        magnitudes[magnitudes > 0] = 2.0
+        lowered = relax_pose(body, pose, (surface_V, F), magnitudes, bounds=bounds)
+    np.testing.assert_array_equal(again.pose, relaxed.pose)
+    assert float(again.energy) == float(relaxed.energy)
+    np.testing.assert_allclose(
+        lowered.initial_plane_distance, np.asarray(relaxed.initial_plane_distance) + 0.01
+    )
+    np.testing.assert_array_equal(lowered.support_weights, 2.0)
+
+
 def test_start_outside_the_bounds_is_clamped_with_a_warning(body, table):
     pose, surface, support, (lower, upper) = table
     elbow = 3 * SEGMENTS.index("LeftForeArm") + 1

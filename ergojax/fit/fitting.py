@@ -91,7 +91,7 @@ class PatchStencils(eqx.Module):
         stencils: ``S̄[members][:, columns]`` of each patch, transposed [P, L, F], zero in
             the padding (in this layout `stencil_gram`'s product is XLA's plain batched GEMM;
             contracting the middle axis of [P, F, L] costs a copy: 1.7 vs 0.9 ms).
-        gram_slots: where `stencil_gram` adds each patch's upper blocks in the flattened
+        gram_slots: where `stencil_gram` adds each patch's lower blocks in the flattened
             [3V, 3V] matrix [P · L · 6 · L] (one flat scatter is ≈ 2× faster than indexing
             rows and columns).
     """
@@ -135,9 +135,9 @@ class PatchStencils(eqx.Module):
             column_array[p, : c.size] = c
             stencils[p, : c.size, : m.size] = S[m][:, c].toarray().T
         n = S.shape[1]
-        offsets = np.stack(np.triu_indices(3)) * n  # the upper 3 × 3 blocks (a ≤ b)
-        rows = column_array[:, :, None, None] + offsets[0][None, None, :, None]
-        cols = column_array[:, None, None, :] + offsets[1][None, None, :, None]
+        offsets = np.stack(np.triu_indices(3)) * n  # the blocks (a, b), a ≤ b, placed at (b, a)
+        cols = column_array[:, :, None, None] + offsets[0][None, None, :, None]
+        rows = column_array[:, None, None, :] + offsets[1][None, None, :, None]
         return cls(
             jnp.asarray(member_array, jnp.int32),
             jnp.asarray(column_array, jnp.int32),
@@ -147,29 +147,36 @@ class PatchStencils(eqx.Module):
 
 
 def stencil_gram(
-    patches: PatchStencils, weights: Float[Array, "VV 3 3"], n_control: int
+    patches: PatchStencils,
+    weights: Float[Array, "VV 3 3"],
+    n_control: int,
+    *,
+    full: bool = True,
 ) -> Float[Array, "n n"]:
     """``Σ_f W_f ⊗ S̄_fᵀ S̄_f`` as a [3V, 3V] matrix in the x-, y-, z-block order of A.1.
 
     Entry ``(a·V + i, b·V + j)`` is ``Σ_f W_f[a, b] S̄[f, i] S̄[f, j]``: the data term of E^sds
     (``W_f`` the ρ-weighted blend of the samples matched to f) and ``Gᵀ diag(d) G`` of the
     non-penetration rows ``n̂ ⊗ S̄_f`` (``W_f = Σ d n̂ n̂ᵀ``) alike. ``W_f`` must be symmetric.
+    With ``full=False`` only the blocks a ≥ b are assembled (the rest is zero): the lower
+    triangle a Cholesky factorisation reads, without the transpose and sum of the full matrix.
     """
     padded = jnp.concatenate([weights, jnp.zeros((1, 3, 3), weights.dtype)])[patches.members]
     B = patches.stencils  # [P, L, F]
     n_patches, _, width = B.shape
     # The Gram matrix is symmetric: the blocks (a, b) with a ≤ b are computed, as one batched
-    # product per patch, and the rest is their transpose (the diagonal blocks are halved).
+    # product per patch, and placed at (b, a); the full matrix adds their transpose (with
+    # the diagonal blocks halved).
     first, second = np.triu_indices(3)
-    scale = np.where(first == second, 0.5, 1.0)
+    scale = np.where((first == second) & full, 0.5, 1.0)
     weighted = (padded[:, :, first, second] * scale[None, None, :])[..., None]  # [P, F, 6, 1]
     right = weighted * jnp.swapaxes(B, 1, 2)[:, :, None, :]
     right = jax.lax.optimization_barrier(right.reshape(n_patches, width, -1))
     local = B @ right  # [P, L, 6 L]
     n = 3 * n_control
-    upper = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
-    upper = upper.reshape(n, n)
-    return upper + upper.T
+    lower = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
+    lower = lower.reshape(n, n)
+    return lower + lower.T if full else lower
 
 
 class FitProblem(eqx.Module):
@@ -858,7 +865,8 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array
     is matched to or lies within `CONTACT_BAND` of (−1: none): the closest body point of the
     body the vertex lies deepest behind (eq. 3.1), and, of the `NEIGHBOUR_PLANES` closest
     points of every such body, the one whose plane it lies deepest behind (the row of the
-    step). Returns ``(closest [K], nearest [VV], plane [VV])``.
+    step). Returns ``(closest [K], nearest [VV], plane [VV])``. The queries use every CPU
+    core: XLA waits for the callback, its threads are idle meanwhile.
     """
 
     def search(*arrays):
@@ -866,7 +874,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array
         # (each would compile once and cost a dispatch every call).
         fine, samples, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
         tree = cKDTree(fine, balanced_tree=False, compact_nodes=False)
-        closest = tree.query(samples)[1].astype(np.int32)
+        closest = tree.query(samples, workers=-1)[1].astype(np.int32)
         n_fine = fine.shape[0]
         rows = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
@@ -875,7 +883,8 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array
         for body in np.unique(owner):
             mine = np.flatnonzero(owner == body)
             count = min(NEIGHBOUR_PLANES, mine.size)
-            distance, index = _body_tree(points[mine].tobytes()).query(fine, k=count)
+            tree = _body_tree(points[mine].tobytes())
+            distance, index = tree.query(fine, k=count, workers=-1)
             index = mine[index.reshape(n_fine, count)]
             value = np.einsum("fc,fkc->fk", fine, normals[index]) - plane_offsets[index]
             candidate = distance.reshape(n_fine, count)[:, 0] <= CONTACT_BAND
@@ -952,7 +961,16 @@ def _step(
         max_iterations=settings.qp_iterations,
         weighted_gram=partial(_constraint_gram, problem, lin),
         products=_constraint_products(problem, lin),
+        largest_entry=_largest_constraint_entry(problem, lin),
     )
+
+
+def _largest_constraint_entry(problem: FitProblem, lin: Linearisation) -> Float[Array, ""]:
+    """``max |G_ij|`` of the non-penetration rows ``n̂ ⊗ S̄_f`` of `linearised_qp` (fixed
+    columns zero), from the stencils: the loop's solves then never read the dense G."""
+    stencil = jnp.max(jnp.abs(problem.subdivision) * problem.free[None, :], axis=1)  # [VV]
+    normal = jnp.max(jnp.abs(lin.plane_normals), axis=1)
+    return jnp.max(jnp.where(lin.active, normal * stencil[lin.rows], 0.0), initial=0.0)
 
 
 def _constraint_products(problem: FitProblem, lin: Linearisation):
@@ -1007,14 +1025,16 @@ def _constraint_products(problem: FitProblem, lin: Linearisation):
 
 
 def _constraint_gram(problem: FitProblem, lin: Linearisation, d: Float[Array, " K"]):
-    """``Gᵀ diag(d) G`` of the non-penetration rows of `linearised_qp`, patch by patch."""
+    """``Gᵀ diag(d) G`` of the non-penetration rows of `linearised_qp`, patch by patch (its
+    lower triangle: the strictly upper blocks are zero)."""
     n = problem.initial.shape[0]
     n_fine = problem.subdivision.shape[0]
     d = jnp.where(lin.active, d, 0.0)
     outer = lin.plane_normals[:, :, None] * lin.plane_normals[:, None, :]
     weights = jax.ops.segment_sum(d[:, None, None] * outer, lin.rows, n_fine)
     free = jnp.tile(problem.free, 3)
-    return free[:, None] * stencil_gram(problem.patches, weights, n) * free[None, :]
+    gram = stencil_gram(problem.patches, weights, n, full=False)  # `inequality_qp` reads no more
+    return free[:, None] * gram * free[None, :]
 
 
 def linearised_qp(
@@ -1066,6 +1086,8 @@ def linearised_qp(
     x_fixed = (1 - free) * problem.initial.T.reshape(3 * n)
     q = free * (q + P @ x_fixed) - (1 - free) * x_fixed
     P = free[:, None] * P * free[None, :] + jnp.diag(1 - free)
-    h = h - G @ x_fixed
+    # The fixed columns' part of G x, from S̄ (not from G: the loop's solves then never read G).
+    fixed_fine = problem.subdivision @ ((1 - problem.free)[:, None] * problem.initial)
+    h = h - jnp.sum(jnp.where(lin.active[:, None], normals, 0.0) * fixed_fine[lin.rows], axis=1)
     G = G * free[None, :]
     return P, q, G, h

@@ -86,6 +86,7 @@ def inequality_qp(
     max_iterations: int = 60,
     weighted_gram: Callable[[Float[Array, " m"]], Float[Array, "n n"]] | None = None,
     products: tuple[Callable[[Float[Array, " n"]], Float[Array, " m"]], Callable] | None = None,
+    largest_entry: Float[ArrayLike, ""] | None = None,
 ) -> ConstrainedLSQResult:
     """Minimise ``½ xᵀPx + qᵀx`` subject to ``G x ≥ h`` with a primal–dual interior-point method.
 
@@ -104,10 +105,15 @@ def inequality_qp(
         max_iterations: most interior-point iterations (usually 10–25 are taken).
         weighted_gram: ``d ↦ Gᵀ diag(d) G`` [n, n] computed from the structure of ``G`` (the
             cost of every iteration; e.g. rows that are Kronecker products of sparse stencils);
-            default the dense product, m n² per iteration.
+            default the dense product, m n² per iteration. Only its lower triangle (with the
+            diagonal) is read: the strictly upper part may hold anything.
         products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (six of each
             per iteration; for sparse rows far cheaper than the dense m × n products, which
             are the default). The derivative and the returned residuals use ``G`` itself.
+        largest_entry: ``max |G_ij|`` where the structure gives it (the scale of the
+            infeasibility test); default computed from ``G``. With it, ``weighted_gram`` and
+            ``products``, the iterations never read ``G``: a caller that takes neither the
+            derivative nor the residuals lets XLA drop a dense ``G`` it built.
 
     Returns:
         A `ConstrainedLSQResult`.
@@ -142,7 +148,9 @@ def inequality_qp(
         products = (lambda x: G0 @ x, lambda z: G0.T @ z)
     else:
         products = tuple(lambda v, f=f: jax.lax.stop_gradient(f(v)) for f in products)
-    scale_G = 1.0 + jnp.max(jnp.abs(G0), initial=0.0)
+    if largest_entry is None:
+        largest_entry = jnp.max(jnp.abs(G0), initial=0.0)
+    scale_G = 1.0 + jax.lax.stop_gradient(largest_entry)
     state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, gram)
     x = _implicit_solution(P, q, G, h, state.x, state.z, state.s)
     slack = G @ x - h
@@ -222,6 +230,12 @@ def _weighted_gram(G: Float[Array, "m n"], d: Float[Array, " m"]) -> Float[Array
     return jax.lax.optimization_barrier(G.T @ scaled)
 
 
+def _lower_cholesky(M: Float[Array, "n n"]) -> tuple[Float[Array, "n n"], bool]:
+    """`cho_factor` of a symmetric M from its lower triangle alone (the strictly upper part is
+    never read, so a ``weighted_gram`` may leave it unassembled)."""
+    return jax.lax.linalg.cholesky(M, symmetrize_input=False), True
+
+
 def _max_step(v: Float[Array, " m"], dv: Float[Array, " m"]) -> Float[Array, ""]:
     """Largest α ≤ 1 with v + α dv ≥ 0 (v > 0)."""
     ratios = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
@@ -237,7 +251,7 @@ def _initial_point(P, q, h, products, gram):
     metre from their constraints: ≈ 20 % more iterations in the surface fit).
     """
     G_times, G_transpose_times = products
-    x = cho_solve(cho_factor(P + gram(jnp.ones_like(h))), G_transpose_times(h) - q)
+    x = cho_solve(_lower_cholesky(P + gram(jnp.ones_like(h))), G_transpose_times(h) - q)
     s = G_times(x) - h
     z = -s
     s = s + jnp.maximum(-1.5 * jnp.min(s, initial=0.0), 0.0)
@@ -292,7 +306,7 @@ def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, gram) 
         r_dual, r_primal = state.r_dual, state.r_primal
         s, z = state.s, state.z
         mu = jnp.sum(s * z) / max(m, 1)
-        factor = cho_factor(P + gram(z / s))
+        factor = _lower_cholesky(P + gram(z / s))
 
         def newton(r_complementarity):
             rhs = -r_dual + G_transpose_times((r_complementarity - z * r_primal) / s)

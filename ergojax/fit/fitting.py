@@ -831,7 +831,7 @@ def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
     """
     fine = problem.subdivision @ X
     fine_normals = vertex_normals(fine, problem.fine_quads)
-    closest, nearest, plane = _host_search(problem, fine)
+    closest, nearest, plane, rows = _host_search(problem, fine)
 
     def value(sample):
         offset = fine - problem.body_points[sample]
@@ -839,9 +839,6 @@ def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
         return jnp.where(sample >= 0, side, jnp.inf)
 
     slack = value(plane)
-    # Constraint generation: a candidate left out has slack to spare at X and is back in as
-    # soon as a step uses it up (the loop only stops once every candidate holds).
-    _, rows = jax.lax.top_k(-slack, min(problem.samples.shape[0], fine.shape[0]))
     return Linearisation(
         closest=closest,
         surface_normals=fine_normals[closest],
@@ -854,7 +851,7 @@ def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
     )
 
 
-def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array, " VV"], ...]:
+def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     """Each sample's closest fine vertex, and the body points constraining each fine vertex.
 
     One host search (`jax.pure_callback`) with k-d trees. The closest fine vertex of every
@@ -865,8 +862,12 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array
     is matched to or lies within `CONTACT_BAND` of (−1: none): the closest body point of the
     body the vertex lies deepest behind (eq. 3.1), and, of the `NEIGHBOUR_PLANES` closest
     points of every such body, the one whose plane it lies deepest behind (the row of the
-    step). Returns ``(closest [K], nearest [VV], plane [VV])``. The queries use every CPU
-    core: XLA waits for the callback, its threads are idle meanwhile.
+    step). The rows of the step are the K fine vertices of least slack at their plane, in
+    increasing order (constraint generation: a candidate left out has slack to spare at X and
+    is back in as soon as a step uses it up; the loop only stops once every candidate holds);
+    sorted here, as XLA's float64 `top_k` on CPU is a full comparator sort (≈ 1.5 ms).
+    Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. The queries use every
+    CPU core: XLA waits for the callback, its threads are idle meanwhile.
     """
 
     def search(*arrays):
@@ -876,7 +877,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array
         tree = cKDTree(fine, balanced_tree=False, compact_nodes=False)
         closest = tree.query(samples, workers=-1)[1].astype(np.int32)
         n_fine = fine.shape[0]
-        rows = np.arange(n_fine)
+        every = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
         nearest_value, plane_value = np.full((2, n_fine), np.inf)
         plane_offsets = np.sum(points * normals, axis=1) - margin  # (v − v̂)·n̂ + margin = v·n̂ − this
@@ -892,16 +893,19 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, " K"], Int[Array
             deepest = np.argmin(value, axis=1)
             choices = ((nearest, nearest_value, 0), (plane, plane_value, deepest))
             for best, best_value, pick in choices:
-                better = candidate & (value[rows, pick] < best_value)
-                best[better] = index[rows, pick][better]
-                best_value[better] = value[rows, pick][better]
+                better = candidate & (value[every, pick] < best_value)
+                best[better] = index[every, pick][better]
+                best_value[better] = value[every, pick][better]
+        rows = np.argsort(plane_value, kind="stable")[:n_rows].astype(np.int32)
         # Separate buffers: rows of one array would share memory with each other.
-        return closest, nearest.copy(), plane.copy()
+        return closest, nearest.copy(), plane.copy(), rows
 
+    n_rows = min(problem.samples.shape[0], fine.shape[0])
     shapes = (
         jax.ShapeDtypeStruct(problem.samples.shape[:1], jnp.int32),
         jax.ShapeDtypeStruct(fine.shape[:1], jnp.int32),
         jax.ShapeDtypeStruct(fine.shape[:1], jnp.int32),
+        jax.ShapeDtypeStruct((n_rows,), jnp.int32),
     )
     arguments = (
         problem.samples,

@@ -111,8 +111,6 @@ def grouped_closest_vertices(
     fallback: float,
     chunk: int = 256,
     return_groups: bool = False,
-    first: int | None = None,
-    retry: float = 1 / 3,
 ) -> tuple[Int[Array, " P"], Float[Array, " P"]]:
     """`closest_vertices`, searched only in the vertex groups whose boxes are nearest, exact.
 
@@ -122,10 +120,7 @@ def grouped_closest_vertices(
     searches the members of the ``count`` groups with the nearest boxes; the squared distance
     to the next box bounds every vertex left out, so a best candidate strictly closer than
     that is the closest vertex. Points without that proof (up to ``fallback`` of them, else
-    all) are searched by brute force (`closest_vertices`). With ``first``, every point first
-    searches only its ``first`` nearest groups, and the ``count`` search takes the points that
-    one does not prove (up to ``retry`` of them, else all): most points need few groups, and
-    a search costs in proportion to its groups. Ties between equally close vertices may
+    all) are searched by brute force (`closest_vertices`). Ties between equally close vertices may
     resolve to another one than `closest_vertices`. Coordinates are handled as separate
     x/y/z columns: XLA's CPU gathers over a minor axis of 3 are several times slower.
     Jit-able; every argument after ``members`` is static.
@@ -139,16 +134,11 @@ def grouped_closest_vertices(
         chunk: points per step of the box search (memory O(chunk · (G + count · S))).
         return_groups: also return each point's searched groups and the distance to the
             nearest box left out (0 where brute force decided), for `closest_in_groups`.
-        first: groups of a first, cheaper search of every point (``None``: none; not with
-            ``return_groups``).
-        retry: fraction of the points the ``count`` search takes after the ``first`` one.
 
     Returns:
         ``(index, distance)``: closest vertex [P] (int32) and Euclidean distance [P]; with
         ``return_groups`` also ``(groups [P, count], clearance [P])``.
     """
-    if first is not None and return_groups:
-        raise RangeError("first and return_groups cannot be combined; pass one of them.")
     boxes = _group_boxes(V, members)
 
     def box_search(points, count):
@@ -169,14 +159,7 @@ def grouped_closest_vertices(
         return tuple(x.reshape(-1, *x.shape[2:])[:n_points] for x in found)
 
     n_points = points.shape[0]
-    index, proven, *groups = box_search(points, count if first is None else first)
-    if first is not None:
-        index, proven = redo_unproven(
-            proven,
-            (int(retry * n_points),),
-            lambda rows: box_search(points if rows is None else points[rows], count),
-            (index, proven),
-        )
+    index, proven, *groups = box_search(points, count)
     index = redo_unproven(
         proven,
         (int(fallback * n_points),),

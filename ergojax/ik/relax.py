@@ -606,7 +606,7 @@ class _Rows(NamedTuple):
 
     order: np.ndarray  # the candidates these rows are, in this order
     skin: SparseSkin
-    support: Float[Array, " p"]
+    match: Correspondence  # the magnitudes, no correspondences yet (``_relax`` sets them)
     point_norm: bool
     branches: tuple | None
 
@@ -633,7 +633,14 @@ class _CandidateSkin:
         support[: order.size] = self.magnitudes[order]
         skin = sparse_skin(self.rest_vertices[rows], self.skin_weights[rows])
         dtype = self.rest_vertices.dtype
-        return _Rows(order, skin, jnp.asarray(support, dtype), point_norm, branches)
+        zeros = jnp.zeros((padded, 3), dtype)
+        match = Correspondence(
+            targets=zeros,
+            normals=zeros,
+            offsets=jnp.zeros(padded, dtype),
+            support=jnp.asarray(support, dtype),
+        )
+        return _Rows(order, skin, match, point_norm, branches)
 
     def within(self, mask: bytes, point_norm: bool) -> _Rows:
         """The candidates of ``mask`` (within reach), sorted by body branch."""
@@ -654,18 +661,11 @@ def _candidate_skin(rest_vertices, skin_weights, magnitudes) -> _CandidateSkin:
 
 def _padded_problem(rows: _Rows, body, initial_pose, energy_weights) -> RelaxationProblem:
     """The relaxation data of ``rows``, correspondences zero (``_relax`` sets them)."""
-    padded = rows.support.shape[0]
-    zeros = jnp.zeros((padded, 3), rows.support.dtype)
     return RelaxationProblem(
         skin=rows.skin,
         rest_joints=body.rest_joints,
         initial_pose=initial_pose,
-        match=Correspondence(
-            targets=zeros,
-            normals=zeros,
-            offsets=jnp.zeros(padded, rows.support.dtype),
-            support=rows.support,
-        ),
+        match=rows.match,
         weights=energy_weights,
         point_norm=rows.point_norm,
         euler_orders=body.euler_orders,
@@ -721,6 +721,11 @@ def _check_weights(weights, a, b, dtype) -> EnergyWeights:
         )
     if not (np.isfinite(a) and a > 0 and np.isfinite(b)):
         raise RangeError(f"a must be positive and b finite, got a={a!r}, b={b!r}.")
+    return _energy_weights(tuple(values.tolist()), float(a), float(b), np.dtype(dtype).str)
+
+
+@lru_cache(maxsize=8)
+def _energy_weights(values, a, b, dtype: str) -> EnergyWeights:
     point, plane, penetration, similarity = (jnp.asarray(w, dtype) for w in values)
     return EnergyWeights(
         point=point,

@@ -972,9 +972,33 @@ def _step(
 def _largest_constraint_entry(problem: FitProblem, lin: Linearisation) -> Float[Array, ""]:
     """``max |G_ij|`` of the non-penetration rows ``n̂ ⊗ S̄_f`` of `linearised_qp` (fixed
     columns zero), from the stencils: the loop's solves then never read the dense G."""
-    stencil = jnp.max(jnp.abs(problem.subdivision) * problem.free[None, :], axis=1)  # [VV]
+    patches = problem.patches
+    free = problem.free[patches.columns][:, :, None]
+    largest = jnp.max(jnp.abs(patches.stencils) * free, axis=1)[..., None]  # [P, F, 1]
+    stencil = _to_fine(patches, largest, problem.subdivision.shape[0])
     normal = jnp.max(jnp.abs(lin.plane_normals), axis=1)
-    return jnp.max(jnp.where(lin.active, normal * stencil[lin.rows], 0.0), initial=0.0)
+    return jnp.max(jnp.where(lin.active, normal * stencil[lin.rows, 0], 0.0), initial=0.0)
+
+
+def _to_fine(patches: PatchStencils, local: Float[Array, "P F c"], n_fine: int):
+    """Per-member values of the patches [P, F, c] as per-fine-vertex values [VV, c] (every
+    fine vertex is a member of one patch; the padding members land past the end)."""
+    placed = jnp.zeros((n_fine + 1, local.shape[-1]), local.dtype).at[patches.members].set(local)
+    return placed[:n_fine]
+
+
+def _stencil_times(patches: PatchStencils, Y: Float[Array, "V c"], n_fine: int):
+    """``S̄ Y`` [VV, c], patch by patch (a fine vertex's row of S̄ lives on its patch's columns)."""
+    local = jnp.einsum("plf,plc->pfc", patches.stencils, Y[patches.columns])
+    return _to_fine(patches, local, n_fine)
+
+
+def _stencil_transpose_times(patches: PatchStencils, values: Float[Array, "VV c"], n_control: int):
+    """``S̄ᵀ values`` [V, c], patch by patch (the dense product with the transposed [VV, V]
+    matrix costs ≈ 1.3 ms on CPU, this ≈ 0.1 ms)."""
+    padded = jnp.concatenate([values, jnp.zeros((1, values.shape[1]), values.dtype)])
+    local = patches.stencils @ padded[patches.members]  # [P, L, c]
+    return jnp.zeros((n_control, values.shape[1]), values.dtype).at[patches.columns].add(local)
 
 
 def _constraint_products(problem: FitProblem, lin: Linearisation):
@@ -1069,7 +1093,7 @@ def linearised_qp(
     W = rho[:, None, None] * ((1 - tau) * eye[None] + tau * outer)
     data = stencil_gram(problem.patches, jax.ops.segment_sum(W, lin.closest, n_fine), n)
     pulled = jax.ops.segment_sum(jnp.einsum("kab,kb->ka", W, problem.samples), lin.closest, n_fine)
-    linear_data = (problem.subdivision.T @ pulled).T  # [3, V]
+    linear_data = _stencil_transpose_times(problem.patches, pulled, n).T  # [3, V]
     LtL = problem.laplacian.T @ problem.laplacian
     prox_weight = settings.damping * jnp.trace(data) / (3 * n)
     prox = jnp.full_like(problem.gamma, jax.lax.stop_gradient(prox_weight))
@@ -1091,7 +1115,8 @@ def linearised_qp(
     q = free * (q + P @ x_fixed) - (1 - free) * x_fixed
     P = free[:, None] * P * free[None, :] + jnp.diag(1 - free)
     # The fixed columns' part of G x, from S̄ (not from G: the loop's solves then never read G).
-    fixed_fine = problem.subdivision @ ((1 - problem.free)[:, None] * problem.initial)
+    fixed_V = (1 - problem.free)[:, None] * problem.initial
+    fixed_fine = _stencil_times(problem.patches, fixed_V, n_fine)
     h = h - jnp.sum(jnp.where(lin.active[:, None], normals, 0.0) * fixed_fine[lin.rows], axis=1)
     G = G * free[None, :]
     return P, q, G, h

@@ -405,6 +405,10 @@ def relax_pose(
     solve is a bounded Levenberg–Marquardt (``ergojax.solvers.bounded_least_squares``) that keeps
     every parameter inside ``bounds`` exactly (sec. 3.5, last paragraph).
 
+    Repeated calls with equal surface, body and support arrays (e.g. many starts onto one seat)
+    reuse the host preprocessing of the first (mesh check, search groups, the support's skin and
+    branch order), keyed on the arrays' values; the result is the same either way.
+
     Args:
         body: the skinned ``Body`` (``ergojax.body.manikin``).
         pose: the start θ⁰ [66] or a name in ``ergojax.body.POSES``. A start outside ``bounds``

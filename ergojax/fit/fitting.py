@@ -866,8 +866,9 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     increasing order (constraint generation: a candidate left out has slack to spare at X and
     is back in as soon as a step uses it up; the loop only stops once every candidate holds);
     sorted here, as XLA's float64 `top_k` on CPU is a full comparator sort (≈ 1.5 ms).
-    Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. The queries use every
-    CPU core: XLA waits for the callback, its threads are idle meanwhile.
+    Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. (Queries on both cores,
+    ``workers=-1``, made the benchmark's fit 7 % slower at the median on the loaded 2-core
+    machine.)
     """
 
     def search(*arrays):
@@ -875,7 +876,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
         # (each would compile once and cost a dispatch every call).
         fine, samples, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
         tree = cKDTree(fine, balanced_tree=False, compact_nodes=False)
-        closest = tree.query(samples, workers=-1)[1].astype(np.int32)
+        closest = tree.query(samples)[1].astype(np.int32)
         n_fine = fine.shape[0]
         every = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
@@ -884,8 +885,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
         for body in np.unique(owner):
             mine = np.flatnonzero(owner == body)
             count = min(NEIGHBOUR_PLANES, mine.size)
-            tree = _body_tree(points[mine].tobytes())
-            distance, index = tree.query(fine, k=count, workers=-1)
+            distance, index = _body_tree(points[mine].tobytes()).query(fine, k=count)
             index = mine[index.reshape(n_fine, count)]
             value = np.einsum("fc,fkc->fk", fine, normals[index]) - plane_offsets[index]
             candidate = distance.reshape(n_fine, count)[:, 0] <= CONTACT_BAND

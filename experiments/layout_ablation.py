@@ -17,12 +17,14 @@ Every model furnishes the rooms twice with the same keys: with the sampler's che
 learned.
 
 Run: ``python experiments/layout_ablation.py [--preset tiny] [--epochs 6] [--n 640]
-[--sigma 1] [--ergonomic-weight 1] [--loss-scale-quantile Q] [--variants baseline loss_only ...]
+[--sigma 1] [--ergonomic-weight 1] [--loss-scale-quantile Q] [--ergonomic-mode candidates
+--ergonomic-candidates 8 --ergonomic-tokens 16] [--variants baseline loss_only ...]
 [--thesis-variants weight_only ...]``; ``--sigma`` is the width of the Gaussian window of eq. 5.10
-in bins (the thesis: 1), ``--ergonomic-weight`` the factor λ on β_E (the thesis: 1) and
-``--loss-scale-quantile`` divides E(S) by that quantile of the training set's E instead of by 5
-(see ``ergojax.layout.train``). When these differ from the thesis, the variants run with them are
-marked ``*`` and ``--thesis-variants`` are run with the thesis' settings besides.
+in bins (the thesis: 1), ``--ergonomic-weight`` the factor λ on β_E (the thesis: 1),
+``--loss-scale-quantile`` divides E(S) by that quantile of the training set's E instead of by 5,
+and ``--ergonomic-mode candidates`` replaces eq. 5.10 by the expected E over each token's most
+probable values (see ``ergojax.layout.train``). When these differ from the thesis, the variants
+run with them are marked ``*`` and ``--thesis-variants`` are run with the thesis' settings besides.
 """
 
 import argparse
@@ -166,11 +168,16 @@ def main() -> None:
     }
     histories = {}
     common = dict(epochs=args.epochs, warmup_epochs=1, learning_rate=args.learning_rate,
-                  seed=args.seed, ergonomic_mode=args.ergonomic_mode)  # fmt: skip
+                  seed=args.seed)  # fmt: skip
     options = dict(sigma=args.sigma, ergonomic_weight=args.ergonomic_weight,
-                   loss_scale_quantile=args.loss_scale_quantile)  # fmt: skip
-    thesis = options == dict(sigma=1.0, ergonomic_weight=1.0, loss_scale_quantile=None)
-    runs = [(v, TrainConfig(variant=v, **common)) for v in args.thesis_variants if not thesis]
+                   loss_scale_quantile=args.loss_scale_quantile,
+                   ergonomic_mode=args.ergonomic_mode,
+                   ergonomic_candidates=args.ergonomic_candidates,
+                   ergonomic_tokens=args.ergonomic_tokens)  # fmt: skip
+    thesis = (args.sigma, args.ergonomic_weight, args.loss_scale_quantile) == (1.0, 1.0, None)
+    thesis = thesis and args.ergonomic_mode != "candidates"
+    runs = [(v, TrainConfig(variant=v, **common, ergonomic_mode="linear"))
+            for v in args.thesis_variants if not thesis]  # fmt: skip
     runs += [
         (v if thesis or v == "baseline" else f"{v}*", TrainConfig(variant=v, **common, **options))
         for v in args.variants

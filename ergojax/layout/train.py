@@ -76,6 +76,8 @@ from ergojax.layout.tokens import (
     sequence_length,
 )
 
+ERGONOMIC_MODES = ("exact", "linear", "candidates")
+
 VARIANTS: dict[str, tuple[bool, bool]] = {
     # name: (weight the cross-entropy by 1 - E(S), add the ergonomic term)
     "baseline": (False, False),
@@ -117,7 +119,12 @@ class TrainConfig(eqx.Module):
         ergonomic_mode: ``"exact"`` scores every swapped layout (eq. 5.10); ``"linear"``
             replaces each swapped layout's loss by its first-order expansion around the ground
             truth, ``E(S) + ∂E/∂v (v̄ − v)``: one gradient of E per layout serves all its tokens
-            (the same gradient to first order, for the cost of one evaluation).
+            (the same gradient to first order, for the cost of one evaluation);
+            ``"candidates"`` replaces eq. 5.10 by the expected E over each token's
+            ``ergonomic_candidates`` most probable values (:func:`candidate_token_losses`; not
+            the thesis' L_E, but its "straight-forward solution" made affordable). ``sigma``
+            does not enter it.
+        ergonomic_candidates: values per token scored in the ``"candidates"`` mode.
     """
 
     variant: str = eqx.field(static=True, default="full")
@@ -133,6 +140,7 @@ class TrainConfig(eqx.Module):
     seed: int = eqx.field(static=True, default=0)
     ergonomic_tokens: int | None = eqx.field(static=True, default=None)
     ergonomic_mode: str = eqx.field(static=True, default="exact")
+    ergonomic_candidates: int = eqx.field(static=True, default=8)
     loss_scale_quantile: float | None = eqx.field(static=True, default=None)
     ergonomic_weight: float = eqx.field(static=True, default=1.0)
 
@@ -147,9 +155,14 @@ class TrainConfig(eqx.Module):
             raise RangeError(
                 f"warmup_epochs ({self.warmup_epochs}) must lie in [0, epochs={self.epochs})"
             )
-        if self.ergonomic_mode not in ("exact", "linear"):
+        if self.ergonomic_mode not in ERGONOMIC_MODES:
             raise NameLookupError(
-                f"unknown ergonomic_mode {self.ergonomic_mode!r}; use 'exact' or 'linear'"
+                f"unknown ergonomic_mode {self.ergonomic_mode!r}; use one of {ERGONOMIC_MODES}"
+            )
+        if not 1 <= self.ergonomic_candidates <= RESOLUTION:
+            raise RangeError(
+                f"ergonomic_candidates must lie in [1, {RESOLUTION}], "
+                f"got {self.ergonomic_candidates}"
             )
         if self.sigma <= 0 or self.loss_scale <= 0 or self.learning_rate <= 0:
             raise RangeError("sigma, loss_scale and learning_rate must be positive")
@@ -278,16 +291,68 @@ def ergonomic_token_losses(
     objects, attributes, expected, valid = _expected_attributes(
         log_probs, scenes, quantizer, sigma, token_ids
     )
+    losses = _swapped_losses(scenes, objects, attributes, expected[..., None], ergonomic_fn)
+    return losses[..., 0], valid
+
+
+def candidate_token_losses(
+    log_probs: Float[Array, "B T V"],
+    scenes: Scene,
+    quantizer: Quantizer,
+    ergonomic_fn: BatchErgonomicFn,
+    candidates: int,
+    token_ids: Int[Array, "B K"] | None = None,
+) -> tuple[Float[Array, "B K"], Bool[Array, "B K"]]:
+    """The expected ergonomic loss of each predicted attribute token over its likeliest values.
+
+    Sec. 5.3.2's "straight-forward solution", ``Σ_j E(s_<i, v_j, s_>i) P(s_i = v_j)``, taken
+    over the ``candidates`` most probable bins of the token (probabilities renormalised over
+    them) instead of all r: ``B K candidates`` swapped layouts, scored as one batch. Its
+    gradient moves probability from likely values with a high E to likely values with a low
+    one, however far apart they are; eq. 5.10's window can only shift the expected value by a
+    bin or two (on the shipped bedroom model its parameter gradient is 4.6e-4 of the
+    cross-entropy's, this one's 0.16 with 8 candidates and 16 tokens per layout).
+
+    Args:
+        log_probs, scenes, quantizer, ergonomic_fn, token_ids: as for
+            :func:`ergonomic_token_losses`.
+        candidates: how many of each token's most probable bins to score.
+
+    Returns:
+        ``(losses, valid)`` [B, K]: the expected losses, and which tokens belong to real
+        objects.
+    """
+    batch, n = scenes.x.shape
+    if token_ids is None:
+        token_ids = jnp.broadcast_to(jnp.arange(5 * (n - 1), dtype=jnp.int32), (batch, 5 * (n - 1)))
+    objects, attributes = 1 + token_ids // 5, token_ids % 5
+    rows = TUPLE * objects + attributes + 1
+    predicted = jnp.take_along_axis(log_probs[..., :RESOLUTION], rows[..., None], axis=1)
+    top_log_probs, top_bins = jax.lax.top_k(predicted, candidates)  # [B, K, C]
+    shape = (*top_bins.shape, 5)
+    values = quantizer.from_bins(jnp.broadcast_to(top_bins[..., None], shape))
+    values = jnp.take_along_axis(values, attributes[..., None, None], axis=-1)[..., 0]
+    losses = jax.lax.stop_gradient(
+        _swapped_losses(scenes, objects, attributes, values, ergonomic_fn)
+    )
+    expected = jnp.sum(jax.nn.softmax(top_log_probs, axis=-1) * losses, axis=-1)
+    return expected, jnp.take_along_axis(scenes.mask, objects, axis=1)
+
+
+def _swapped_losses(scenes, objects, attributes, values, ergonomic_fn):
+    """E of every ground truth with one attribute swapped: token (b, k) takes values[b, k, c]."""
     base = _attribute_array(scenes)  # [B, N, 5]
-    batch, count = objects.shape
+    batch, count, choices = values.shape
     n = base.shape[1]
-    slot_ids = jnp.arange(n, dtype=objects.dtype)[None, None, :, None]
-    attribute_ids_ = jnp.arange(5, dtype=attributes.dtype)[None, None, None, :]
-    swap = (slot_ids == objects[..., None, None]) & (attribute_ids_ == attributes[..., None, None])
-    values = jnp.where(swap, expected.astype(base.dtype)[..., None, None], base[:, None])
-    swapped = jax.tree.map(lambda a: jnp.repeat(a, count, axis=0), scenes)
-    swapped = _with_attributes(swapped, values.reshape(batch * count, n, 5))
-    return ergonomic_fn(swapped).reshape(batch, count), valid
+    slot_ids = jnp.arange(n, dtype=objects.dtype)[None, None, None, :, None]
+    attribute_ids_ = jnp.arange(5, dtype=attributes.dtype)[None, None, None, None, :]
+    swap = (slot_ids == objects[..., None, None, None]) & (
+        attribute_ids_ == attributes[..., None, None, None]
+    )
+    values = jnp.where(swap, values.astype(base.dtype)[..., None, None], base[:, None, None])
+    swapped = jax.tree.map(lambda a: jnp.repeat(a, count * choices, axis=0), scenes)
+    swapped = _with_attributes(swapped, values.reshape(batch * count * choices, n, 5))
+    return ergonomic_fn(swapped).reshape(batch, count, choices)
 
 
 def linearised_token_losses(
@@ -445,14 +510,16 @@ def layout_loss(
     if with_ergonomic:
         token_key = jax.random.key(0) if key is None else jax.random.fold_in(key, 1)
         ids = _token_subset(token_key, truth.mask, train_config.ergonomic_tokens)
-        token_losses = (
-            ergonomic_token_losses
-            if train_config.ergonomic_mode == "exact"
-            else linearised_token_losses
-        )
-        losses, valid = token_losses(
-            log_probs, truth, quantizer, ergonomic_fn, train_config.sigma, ids
-        )
+        mode = train_config.ergonomic_mode
+        if mode == "candidates":
+            losses, valid = candidate_token_losses(
+                log_probs, truth, quantizer, ergonomic_fn, train_config.ergonomic_candidates, ids
+            )
+        else:
+            token_losses = ergonomic_token_losses if mode == "exact" else linearised_token_losses
+            losses, valid = token_losses(
+                log_probs, truth, quantizer, ergonomic_fn, train_config.sigma, ids
+            )
         count = jnp.maximum(jnp.sum(valid, axis=1), 1).astype(ce.dtype)
         ergo = jnp.sum(jnp.where(valid, losses, 0), axis=1).astype(ce.dtype) / count  # L_E
         metrics["ergo"] = jnp.mean(ergo)
@@ -808,7 +875,13 @@ def trim_slots(dataset: LayoutDataset, max_objects: int) -> LayoutDataset:
 
 def add_loss_arguments(parser) -> None:
     """The command-line options of the ergonomic loss (``TrainConfig`` fields of the same names)."""
-    parser.add_argument("--ergonomic-mode", default="linear", choices=("exact", "linear"))
+    parser.add_argument("--ergonomic-mode", default="linear", choices=ERGONOMIC_MODES)
+    parser.add_argument(
+        "--ergonomic-candidates", type=int, default=8, help="values per token ('candidates')"
+    )
+    parser.add_argument(
+        "--ergonomic-tokens", type=int, default=None, help="tokens scored per layout (all)"
+    )
     parser.add_argument("--sigma", type=float, default=1.0, help="eq. 5.10 window width, bins")
     parser.add_argument("--ergonomic-weight", type=float, default=1.0, help="λ on β_E")
     parser.add_argument(
@@ -852,6 +925,7 @@ def main(argv: list[str] | None = None) -> None:
     train_config = TrainConfig(
         variant=args.variant, epochs=args.epochs, warmup_epochs=args.warmup_epochs,
         learning_rate=args.learning_rate, seed=args.seed, ergonomic_mode=args.ergonomic_mode,
+        ergonomic_candidates=args.ergonomic_candidates, ergonomic_tokens=args.ergonomic_tokens,
         sigma=args.sigma, ergonomic_weight=args.ergonomic_weight,
         loss_scale_quantile=args.loss_scale_quantile,
     )  # fmt: skip

@@ -34,6 +34,7 @@ from ergojax.layout.train import (
     VARIANTS,
     TrainConfig,
     TrainState,
+    candidate_token_losses,
     data_loss_scale,
     ergonomic_token_losses,
     layout_loss,
@@ -152,6 +153,47 @@ def test_vectorised_ergonomic_loss_equals_per_token_loop(swap_case):
         field = getattr(scene, names[a])
         swapped = eqx.tree_at(lambda s, n=names[a]: getattr(s, n), scene, field.at[j].set(value))
         assert float(losses[t]) == pytest.approx(float(_single_loss(swapped)), rel=1e-9, abs=1e-12)
+
+
+@jax.jit
+def _candidate_losses(log_probs, scene, quantizer):
+    losses, valid = candidate_token_losses(
+        log_probs[None], _batch_of_one(scene), quantizer, batch_stand_in_loss, 3
+    )
+    return losses[0], valid[0]
+
+
+def test_candidate_loss_is_the_expected_loss_over_the_three_likeliest_values(swap_case):
+    scene, quantizer, log_probs = swap_case
+    losses, valid = _candidate_losses(log_probs, scene, quantizer)
+    names = ("orientation", "x", "y", "width", "depth")
+    low, high = np.asarray(quantizer.low), np.asarray(quantizer.high)
+    for t in np.flatnonzero(np.asarray(valid)):
+        j, a = 1 + t // 5, t % 5
+        p = np.exp(np.asarray(log_probs[6 * j + a + 1, :RESOLUTION]))
+        top = np.argsort(-p)[:3]
+        expected = 0.0
+        for b in top:
+            value = (
+                b * 2 * math.pi / RESOLUTION
+                if a == 0
+                else low[a - 1] + b * (high[a - 1] - low[a - 1]) / 255
+            )
+            field = getattr(scene, names[a])
+            swapped = eqx.tree_at(
+                lambda s, n=names[a]: getattr(s, n), scene, field.at[j].set(value)
+            )
+            expected += p[b] / p[top].sum() * float(_single_loss(swapped))
+        assert float(losses[t]) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    # its gradient moves probability towards the candidate with the lowest loss
+    row, t = 6 * 2 + 1 + 1, 5 + 1  # x of object 2 (the bed)
+    grad = jax.grad(lambda lp: _candidate_losses(lp, scene, quantizer)[0][t])(log_probs)
+    top = np.argsort(-np.asarray(log_probs[row, :RESOLUTION]))[:3]
+    scores = []
+    for b in top:
+        x = scene.x.at[2].set(low[0] + b * (high[0] - low[0]) / 255)
+        scores.append(float(_single_loss(eqx.tree_at(lambda s: s.x, scene, x))))
+    assert int(top[np.argmin(np.asarray(grad[row])[top])]) == int(top[np.argmin(scores)])
 
 
 def test_ergonomic_gradient_is_finite_and_matches_central_difference(swap_case):

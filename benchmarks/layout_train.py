@@ -6,8 +6,10 @@ attribute token of the batch in one ``batch_ergonomic_loss`` call. Measured in o
 ``small`` preset, a batch of 64 synthetic bedrooms padded to 16 objects (float32, the transformer's
 dtype): the cross-entropy-only step (``baseline``), the full step scoring all 5 (N - 1) tokens per
 layout exactly (``exact``), the full step with the first-order expansion of each swapped layout
-around the ground truth (``linear``, one gradient of E per layout), and exact scoring of 8 random
-tokens per layout (``exact_8``). Medians of ``--repeats`` steps after compilation; one JSON line.
+around the ground truth (``linear``, one gradient of E per layout), exact scoring of 8 random
+tokens per layout (``exact_8``), and the expected E over the 8 most probable values of 16 random
+tokens per layout (``candidates_16``, 128 swapped layouts per layout). Medians of ``--repeats``
+steps after compilation; one JSON line.
 
 Run: ``python benchmarks/layout_train.py [--repeats N] [--skip-exact]``.
 """
@@ -67,6 +69,13 @@ def main():
         "baseline": TrainConfig(variant="baseline", epochs=10, warmup_epochs=1),
         "linear": TrainConfig(variant="full", epochs=10, warmup_epochs=1, ergonomic_mode="linear"),
         "exact_8": TrainConfig(variant="full", epochs=10, warmup_epochs=1, ergonomic_tokens=8),
+        "candidates_16": TrainConfig(
+            variant="full",
+            epochs=10,
+            warmup_epochs=1,
+            ergonomic_mode="candidates",
+            ergonomic_tokens=16,
+        ),
     }
     if not args.skip_exact:
         settings["exact"] = TrainConfig(variant="full", epochs=10, warmup_epochs=1)

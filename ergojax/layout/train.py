@@ -322,21 +322,13 @@ def candidate_token_losses(
         ``(losses, valid)`` [B, K]: the expected losses, and which tokens belong to real
         objects.
     """
-    batch, n = scenes.x.shape
-    if token_ids is None:
-        token_ids = jnp.broadcast_to(jnp.arange(5 * (n - 1), dtype=jnp.int32), (batch, 5 * (n - 1)))
-    objects, attributes = 1 + token_ids // 5, token_ids % 5
-    rows = TUPLE * objects + attributes + 1
-    predicted = jnp.take_along_axis(log_probs[..., :RESOLUTION], rows[..., None], axis=1)
+    objects, attributes, predicted, valid = _token_log_probs(log_probs, scenes, token_ids)
     top_log_probs, top_bins = jax.lax.top_k(predicted, candidates)  # [B, K, C]
-    shape = (*top_bins.shape, 5)
-    values = quantizer.from_bins(jnp.broadcast_to(top_bins[..., None], shape))
-    values = jnp.take_along_axis(values, attributes[..., None, None], axis=-1)[..., 0]
+    values = _attribute_values(quantizer, top_bins, attributes)
     losses = jax.lax.stop_gradient(
         _swapped_losses(scenes, objects, attributes, values, ergonomic_fn)
     )
-    expected = jnp.sum(jax.nn.softmax(top_log_probs, axis=-1) * losses, axis=-1)
-    return expected, jnp.take_along_axis(scenes.mask, objects, axis=1)
+    return jnp.sum(jax.nn.softmax(top_log_probs, axis=-1) * losses, axis=-1), valid
 
 
 def _swapped_losses(scenes, objects, attributes, values, ergonomic_fn):
@@ -388,19 +380,30 @@ def linearised_token_losses(
     return value[:, None] + slope * delta, valid
 
 
-def _expected_attributes(log_probs, scenes, quantizer, sigma, token_ids):
-    """Objects, attributes, window-expected values (eq. 5.10) and validity [B, K] of the tokens."""
+def _token_log_probs(log_probs, scenes, token_ids):
+    """Objects, attributes, bin log-probabilities [B, K, r] and validity [B, K] of the tokens."""
     batch, n = scenes.x.shape
     if token_ids is None:
         token_ids = jnp.broadcast_to(jnp.arange(5 * (n - 1), dtype=jnp.int32), (batch, 5 * (n - 1)))
     objects, attributes = 1 + token_ids // 5, token_ids % 5
     rows = TUPLE * objects + attributes + 1
     predicted = jnp.take_along_axis(log_probs[..., :RESOLUTION], rows[..., None], axis=1)
-    expected_bins = window_expectation(predicted, sigma, attributes == 0)
+    return objects, attributes, predicted, jnp.take_along_axis(scenes.mask, objects, axis=1)
+
+
+def _attribute_values(quantizer, bins, attributes):
+    """Each token's own attribute value of (possibly fractional) bins [B, K, ...]."""
     # from_bins maps bins column-wise (orientation, x, ...): take each token's own column
-    expected_all = quantizer.from_bins(jnp.broadcast_to(expected_bins[..., None], (*rows.shape, 5)))
-    expected = jnp.take_along_axis(expected_all, attributes[..., None], axis=-1)[..., 0]
-    return objects, attributes, expected, jnp.take_along_axis(scenes.mask, objects, axis=1)
+    values = quantizer.from_bins(jnp.broadcast_to(bins[..., None], (*bins.shape, 5)))
+    index = attributes.reshape(attributes.shape + (1,) * (bins.ndim - attributes.ndim + 1))
+    return jnp.take_along_axis(values, index, axis=-1)[..., 0]
+
+
+def _expected_attributes(log_probs, scenes, quantizer, sigma, token_ids):
+    """Objects, attributes, window-expected values (eq. 5.10) and validity [B, K] of the tokens."""
+    objects, attributes, predicted, valid = _token_log_probs(log_probs, scenes, token_ids)
+    expected_bins = window_expectation(predicted, sigma, attributes == 0)
+    return objects, attributes, _attribute_values(quantizer, expected_bins, attributes), valid
 
 
 def _prepare(scene: Scene, quantizer: Quantizer, key: PRNGKeyArray | None):

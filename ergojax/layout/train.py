@@ -23,22 +23,29 @@ full           1 − E(S)           E(S)
 [0, 1]: after the log re-scaling of eq. 5.6 a cost lies in [0, 5], so dividing by 5 makes β_T and
 β_E the convex weights the thesis intends.
 
-Two options beyond the thesis (both off by default, i.e. thesis-faithful):
+Options beyond the thesis (all off by default, i.e. thesis-faithful):
 
 * ``loss_scale_quantile``: divide by that quantile of the training set's E instead of 5 (the
   resolved scale is stored with the run's settings), so that E(S) spans [0, 1] over the data.
   On synthetic bedrooms at flaw rate 0.5 E runs from 0.01 to 4.2 (95 % quantile 3.3): E(S)/5
   spans [0, 0.83], and the β_T-weighted data has mean E 1.31 instead of 1.61 (1.03 with the 95 %
   quantile).
-* ``ergonomic_weight``: a factor λ on β_E. With σ = 1 bin, L_E's parameter gradient is about
-  1e-4 of the cross-entropy's at initialisation (1e-3 at σ = 8 bins), so at λ = 1 it does not
-  change what the model learns in a CPU-sized run.
+* ``ergonomic_weight``: a factor λ on β_E.
+* ``ergonomic_mode="candidates"``: L_E is the expected E over each token's
+  ``ergonomic_candidates`` most probable values (:func:`candidate_token_losses`) instead of E at
+  eq. 5.10's window expectation.
 
-Measured (``experiments/layout_ablation.py``, tiny preset, 340 steps, no sampler checks): the
-thesis' weighting lowers the samples' E by 11 % against the baseline; the 95 % quantile does no
-better (10 %), and λ = 300 with σ = 4 bins raises E (+17 %): the teacher-forced L_E stays within
-0.5 % of the ground truth's E, so it is a local signal that cannot move objects far. Both
-options therefore stay off by default.
+Why the last one: eq. 5.10's v̄ stays within a bin or two of the arg-max, so L_E can only nudge a
+value by a few centimetres, and its parameter gradient is tiny beside the cross-entropy's: 4.6e-4 of
+it on the shipped bedroom model (2.1e-3 with σ = 4 bins). A larger λ does not help: at λ = 1000 the
+samples get worse (they leave the room). The candidates' expectation has a gradient 0.16 of the
+cross-entropy's at λ = 1 (8 candidates, 16 tokens per layout), and it moves probability between a
+token's likely values however far apart they are. Measured with ``experiments/layout_ablation.py``
+(``small`` preset, 12 epochs, 4000 synthetic bedrooms at flaw rate 0.5, seed 0, samples without the
+sampler's checks): against the data's mean E of 1.584, the baseline's samples are 2.5 % lower,
+weight-only 13.6 %, loss-only 3.3 % and full 14.4 % with eq. 5.10; loss-only 18.9 % and full 19.6 %
+lower with the candidates (category KL 0.035 and 0.039 against the baseline's 0.044). With the
+sampler's checks on, every variant's samples are 42-46 % below the data, with or without L_E.
 """
 
 import dataclasses

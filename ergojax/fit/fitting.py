@@ -91,7 +91,7 @@ class PatchStencils(eqx.Module):
         stencils: ``S̄[members][:, columns]`` of each patch, transposed [P, L, F], zero in
             the padding (in this layout `stencil_gram`'s product is XLA's plain batched GEMM;
             contracting the middle axis of [P, F, L] costs a copy: 1.7 vs 0.9 ms).
-        gram_slots: where `stencil_gram` adds each patch's lower blocks in the flattened
+        gram_slots: where `stencil_gram` adds each patch's upper blocks in the flattened
             [3V, 3V] matrix [P · L · 6 · L] (one flat scatter is ≈ 2× faster than indexing
             rows and columns).
     """
@@ -135,9 +135,9 @@ class PatchStencils(eqx.Module):
             column_array[p, : c.size] = c
             stencils[p, : c.size, : m.size] = S[m][:, c].toarray().T
         n = S.shape[1]
-        offsets = np.stack(np.triu_indices(3)) * n  # the blocks (a, b), a ≤ b, placed at (b, a)
-        cols = column_array[:, :, None, None] + offsets[0][None, None, :, None]
-        rows = column_array[:, None, None, :] + offsets[1][None, None, :, None]
+        offsets = np.stack(np.triu_indices(3)) * n  # the blocks (a, b), a ≤ b
+        rows = column_array[:, :, None, None] + offsets[0][None, None, :, None]
+        cols = column_array[:, None, None, :] + offsets[1][None, None, :, None]
         return cls(
             jnp.asarray(member_array, jnp.int32),
             jnp.asarray(column_array, jnp.int32),
@@ -158,15 +158,16 @@ def stencil_gram(
     Entry ``(a·V + i, b·V + j)`` is ``Σ_f W_f[a, b] S̄[f, i] S̄[f, j]``: the data term of E^sds
     (``W_f`` the ρ-weighted blend of the samples matched to f) and ``Gᵀ diag(d) G`` of the
     non-penetration rows ``n̂ ⊗ S̄_f`` (``W_f = Σ d n̂ n̂ᵀ``) alike. ``W_f`` must be symmetric.
-    With ``full=False`` only the blocks a ≥ b are assembled (the rest is zero): the lower
-    triangle a Cholesky factorisation reads, without the transpose and sum of the full matrix.
+    With ``full=False`` only the blocks a ≤ b are assembled (the rest is zero): the upper
+    triangle `inequality_qp`'s Cholesky factorisation reads, without the transpose and sum of
+    the full matrix.
     """
     padded = jnp.concatenate([weights, jnp.zeros((1, 3, 3), weights.dtype)])[patches.members]
     B = patches.stencils  # [P, L, F]
     n_patches, _, width = B.shape
     # The Gram matrix is symmetric: the blocks (a, b) with a ≤ b are computed, as one batched
-    # product per patch, and placed at (b, a); the full matrix adds their transpose (with
-    # the diagonal blocks halved).
+    # product per patch; the full matrix adds their transpose (with the diagonal blocks
+    # halved).
     first, second = np.triu_indices(3)
     scale = np.where((first == second) & full, 0.5, 1.0)
     weighted = (padded[:, :, first, second] * scale[None, None, :])[..., None]  # [P, F, 6, 1]
@@ -174,9 +175,9 @@ def stencil_gram(
     right = jax.lax.optimization_barrier(right.reshape(n_patches, width, -1))
     local = B @ right  # [P, L, 6 L]
     n = 3 * n_control
-    lower = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
-    lower = lower.reshape(n, n)
-    return lower + lower.T if full else lower
+    upper = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
+    upper = upper.reshape(n, n)
+    return upper + upper.T if full else upper
 
 
 class FitProblem(eqx.Module):
@@ -829,7 +830,7 @@ def linearise(problem: FitProblem, X: Float[Array, "V 3"]) -> Linearisation:
         sample closest to it, kept where the vertex is matched to a sample of that body or lies
         within `CONTACT_BAND` of it, then the K rows of least slack.
     """
-    fine = problem.subdivision @ X
+    fine = _stencil_times(problem.patches, X, problem.subdivision.shape[0])
     fine_normals = vertex_normals(fine, problem.fine_quads)
     closest, nearest, plane, rows = _host_search(problem, fine)
 
@@ -927,7 +928,9 @@ def _body_tree(points: bytes) -> cKDTree:
 
 def _energy(problem, X, lin: Linearisation, tau, rho, sigma) -> Float[Array, ""]:
     """E^sds at control vertices X with the correspondences of ``lin`` (sec. 3.4)."""
-    difference = problem.samples - (problem.subdivision @ X)[lin.closest]
+    # S̄ X patch by patch: the dense [VV, V] product reads 9 MB (≈ 2 ms a call on the benchmark).
+    fine = _stencil_times(problem.patches, X, problem.subdivision.shape[0])
+    difference = problem.samples - fine[lin.closest]
     along_normal = jnp.sum(difference * lin.surface_normals, axis=1)
     data = jnp.sum(rho * ((1 - tau) * jnp.sum(difference**2, axis=1) + tau * along_normal**2))
     smooth = sigma * jnp.sum((problem.laplacian @ X) ** 2)
@@ -1054,7 +1057,7 @@ def _constraint_products(problem: FitProblem, lin: Linearisation):
 
 def _constraint_gram(problem: FitProblem, lin: Linearisation, d: Float[Array, " K"]):
     """``Gᵀ diag(d) G`` of the non-penetration rows of `linearised_qp`, patch by patch (its
-    lower triangle: the strictly upper blocks are zero)."""
+    upper triangle: the strictly lower blocks are zero)."""
     n = problem.initial.shape[0]
     n_fine = problem.subdivision.shape[0]
     d = jnp.where(lin.active, d, 0.0)

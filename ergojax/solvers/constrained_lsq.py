@@ -105,8 +105,8 @@ def inequality_qp(
         max_iterations: most interior-point iterations (usually 10–25 are taken).
         weighted_gram: ``d ↦ Gᵀ diag(d) G`` [n, n] computed from the structure of ``G`` (the
             cost of every iteration; e.g. rows that are Kronecker products of sparse stencils);
-            default the dense product, m n² per iteration. Only its lower triangle (with the
-            diagonal) is read: the strictly upper part may hold anything.
+            default the dense product, m n² per iteration. Only its upper triangle (with the
+            diagonal) is read: the strictly lower part may hold anything.
         products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (six of each
             per iteration; for sparse rows far cheaper than the dense m × n products, which
             are the default). The derivative and the returned residuals use ``G`` itself.
@@ -230,10 +230,15 @@ def _weighted_gram(G: Float[Array, "m n"], d: Float[Array, " m"]) -> Float[Array
     return jax.lax.optimization_barrier(G.T @ scaled)
 
 
-def _lower_cholesky(M: Float[Array, "n n"]) -> tuple[Float[Array, "n n"], bool]:
-    """`cho_factor` of a symmetric M from its lower triangle alone (the strictly upper part is
-    never read, so a ``weighted_gram`` may leave it unassembled)."""
-    return jax.lax.linalg.cholesky(M, symmetrize_input=False), True
+def _upper_cholesky(M: Float[Array, "n n"]) -> tuple[Float[Array, "n n"], bool]:
+    """`cho_factor` of a symmetric M from its upper triangle alone (the strictly lower part is
+    never read, so a ``weighted_gram`` may leave it unassembled).
+
+    LAPACK reads column-major arrays: Mᵀ in that layout is M as XLA stores it, so the
+    factorisation of Mᵀ (whose lower triangle is M's upper one) needs no transposed copy of
+    M each iteration (≈ 1 ms at n = 432 for the transposed sum and P's copy).
+    """
+    return jax.lax.linalg.cholesky(M.T, symmetrize_input=False), True
 
 
 def _max_step(v: Float[Array, " m"], dv: Float[Array, " m"]) -> Float[Array, ""]:
@@ -251,7 +256,7 @@ def _initial_point(P, q, h, products, gram):
     metre from their constraints: ≈ 20 % more iterations in the surface fit).
     """
     G_times, G_transpose_times = products
-    x = cho_solve(_lower_cholesky(P + gram(jnp.ones_like(h))), G_transpose_times(h) - q)
+    x = cho_solve(_upper_cholesky(P + gram(jnp.ones_like(h))), G_transpose_times(h) - q)
     s = G_times(x) - h
     z = -s
     s = s + jnp.maximum(-1.5 * jnp.min(s, initial=0.0), 0.0)
@@ -306,7 +311,7 @@ def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, gram) 
         r_dual, r_primal = state.r_dual, state.r_primal
         s, z = state.s, state.z
         mu = jnp.sum(s * z) / max(m, 1)
-        factor = _lower_cholesky(P + gram(z / s))
+        factor = _upper_cholesky(P + gram(z / s))
 
         def newton(r_complementarity):
             rhs = -r_dual + G_transpose_times((r_complementarity - z * r_primal) / s)

@@ -38,7 +38,7 @@ matrix are Gram matrices ``Σ_f (W_f ⊗ S̄_fᵀ S̄_f)`` of per-fine-vertex 3 
 fine vertex's row of S̄ only touches the 16 control vertices of its patch (more at
 extraordinary vertices): `PatchStencils` sums them patch by patch (V · 16² · 9 products
 instead of K · (3V)²). The interior-point iterations apply the non-penetration rows
-``n̂ ⊗ S̄_f`` patch by patch too (`_constraint_products`), not as a dense [M, 3V] matrix.
+``n̂ ⊗ S̄_f`` patch by patch too (`_constraint_operators`), not as a dense [M, 3V] matrix.
 Each sample's closest fine vertex and the fine vertices' planes come from one host search
 with k-d trees (`_host_search`: ≈ 12 ms a linearisation on the benchmark, where the patch-box
 search of `grouped_closest_vertices` in XLA took ≈ 18 ms on its own). The early steps'
@@ -858,8 +858,10 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     One host search (`jax.pure_callback`) with k-d trees. The closest fine vertex of every
     sample (Algorithm 3.1, step 2) comes from a tree over the fine vertices, built anew each
     call (sliding-midpoint splits: 0.6 ms instead of 1.4 ms for median splits, and no
-    slow build on the coplanar grid of a flat initial design). The planes come from one tree
-    per body over its supported surface (``problem.body_points``), for the bodies the vertex
+    slow build on the coplanar grid of a flat initial design; leaves of 64 points: the
+    samples lie centimetres off the surface, and their queries took ≈ 25 % longer with 16).
+    The planes come from one tree per body over its supported surface
+    (``problem.body_points``), for the bodies the vertex
     is matched to or lies within `CONTACT_BAND` of (−1: none): the closest body point of the
     body the vertex lies deepest behind (eq. 3.1), and, of the `NEIGHBOUR_PLANES` closest
     points of every such body, the one whose plane it lies deepest behind (the row of the
@@ -876,7 +878,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
         # The callback receives jax.Arrays: as NumPy, the loop below dispatches no XLA ops
         # (each would compile once and cost a dispatch every call).
         fine, samples, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
-        tree = cKDTree(fine, balanced_tree=False, compact_nodes=False)
+        tree = cKDTree(fine, leafsize=64, balanced_tree=False, compact_nodes=False)
         closest = tree.query(samples)[1].astype(np.int32)
         n_fine = fine.shape[0]
         every = np.arange(n_fine)
@@ -959,6 +961,7 @@ def _step(
 ) -> ConstrainedLSQResult:
     """Algorithm 3.1, step 4: solve the constrained least-squares problem of eq. 3.1 to ``tol``."""
     P, q, G, h = linearised_qp(problem, X, lin, tau, rho, sigma, settings)
+    times, transpose_times, gram = _constraint_operators(problem, lin)
     return inequality_qp(
         P,
         q,
@@ -966,8 +969,8 @@ def _step(
         h,
         tol=tol,
         max_iterations=settings.qp_iterations,
-        weighted_gram=partial(_constraint_gram, problem, lin),
-        products=_constraint_products(problem, lin),
+        weighted_gram=gram,
+        products=(times, transpose_times),
         largest_entry=_largest_constraint_entry(problem, lin),
     )
 
@@ -1004,18 +1007,25 @@ def _stencil_transpose_times(patches: PatchStencils, values: Float[Array, "VV c"
     return jnp.zeros((n_control, values.shape[1]), values.dtype).at[patches.columns].add(local)
 
 
-def _constraint_products(problem: FitProblem, lin: Linearisation):
-    """``x ↦ G x`` and ``z ↦ Gᵀ z`` of the non-penetration rows of `linearised_qp`.
+def _constraint_operators(problem: FitProblem, lin: Linearisation):
+    """``x ↦ G x``, ``z ↦ Gᵀ z`` and ``d ↦ Gᵀ diag(d) G`` of the non-penetration rows of
+    `linearised_qp`.
 
-    Row r is ``n̂_r ⊗ S̄_f`` (f = ``lin.rows[r]``) with the fixed vertices' columns zeroed. Both
-    run patch by patch on ``problem.patches`` (S̄_f is a row of its patch's stencil), one
-    x-, y-, z-block at a time: small batched products and a scatter of P · L entries instead
-    of gathers of every row's stencil from [V, 3] (≈ 5× faster on CPU).
+    Row r is ``n̂_r ⊗ S̄_f`` (f = ``lin.rows[r]``) with the fixed vertices' columns zeroed. All
+    three run patch by patch on ``problem.patches`` (S̄_f is a row of its patch's stencil).
+    The products go one x-, y-, z-block at a time: small batched products and a scatter of
+    P · L entries instead of gathers of every row's stencil from [V, 3] (≈ 5× faster on CPU).
+    The Gram matrix is `stencil_gram`'s upper triangle for ``W_f = d_r n̂_r n̂_rᵀ``, which
+    has rank one (the rows hold distinct fine vertices): its blocks (a, b), a ≤ b, are
+    ``(n̂_a d B) (n̂_b B)ᵀ`` per patch, with the right factors fixed over the interior-point
+    iterations (built here, once a solve) and half the per-iteration intermediate of the
+    general 3 × 3 weights.
     """
     patches = problem.patches
     n = problem.initial.shape[0]
     n_fine = problem.subdivision.shape[0]
     n_rows = lin.rows.shape[0]
+    n_patches, support, _ = patches.stencils.shape
     members = patches.members.reshape(-1)
     # Where each row's fine vertex sits among the patch members, and each member's row
     # (n_rows: none; padding members are n_fine).
@@ -1033,6 +1043,17 @@ def _constraint_products(problem: FitProblem, lin: Linearisation):
     normals = jnp.concatenate([normals, jnp.zeros((1, 3), normals.dtype)])
     member_normals = [normals[:, a][member_row] for a in range(3)]  # [P, F] each
     stencils = patches.stencils * problem.free[patches.columns][:, :, None]  # [P, L, F]
+    # Block row a's right factor: (n̂_b B)ᵀ for b = a, …, 2 side by side [P, F, (3 − a) L]
+    # (three arrays: slices of one would be copied every iteration).
+    factors = [member_normals[b][:, :, None] * jnp.swapaxes(stencils, 1, 2) for b in range(3)]
+    right = [jnp.concatenate(factors[a:], axis=2) for a in range(3)]
+    # Where block row a's blocks go (its pairs (a, b) start at a's index among the triu
+    # pairs); sliced here, as slices taken in the loop are copied every iteration.
+    gram_slots = patches.gram_slots.reshape(n_patches, support, -1)
+    slots = [
+        gram_slots[:, :, start * support : (start + 3 - a) * support]
+        for a, start in enumerate((0, 3, 5))
+    ]
 
     def times(x):
         blocks = x.reshape(3, n)
@@ -1052,20 +1073,17 @@ def _constraint_products(problem: FitProblem, lin: Linearisation):
         ]
         return jnp.concatenate(blocks)
 
-    return times, transpose_times
+    def gram(d):
+        member_d = jnp.concatenate([jnp.where(lin.active, d, 0.0), jnp.zeros(1, d.dtype)])
+        member_d = member_d[member_row]
+        upper = jnp.zeros(9 * n * n, d.dtype)
+        for a in range(3):
+            left = stencils * (member_normals[a] * member_d)[:, None, :]  # [P, L, F]
+            local = left @ right[a]  # the blocks (a, b ≥ a) [P, L, (3 − a) L]
+            upper = upper.at[slots[a]].add(local)
+        return upper.reshape(3 * n, 3 * n)
 
-
-def _constraint_gram(problem: FitProblem, lin: Linearisation, d: Float[Array, " K"]):
-    """``Gᵀ diag(d) G`` of the non-penetration rows of `linearised_qp`, patch by patch (its
-    upper triangle: the strictly lower blocks are zero)."""
-    n = problem.initial.shape[0]
-    n_fine = problem.subdivision.shape[0]
-    d = jnp.where(lin.active, d, 0.0)
-    outer = lin.plane_normals[:, :, None] * lin.plane_normals[:, None, :]
-    weights = jax.ops.segment_sum(d[:, None, None] * outer, lin.rows, n_fine)
-    free = jnp.tile(problem.free, 3)
-    gram = stencil_gram(problem.patches, weights, n, full=False)  # `inequality_qp` reads no more
-    return free[:, None] * gram * free[None, :]
+    return times, transpose_times, gram
 
 
 def linearised_qp(

@@ -150,26 +150,22 @@ def stencil_gram(
     patches: PatchStencils,
     weights: Float[Array, "VV 3 3"],
     n_control: int,
-    *,
-    full: bool = True,
 ) -> Float[Array, "n n"]:
     """``Σ_f W_f ⊗ S̄_fᵀ S̄_f`` as a [3V, 3V] matrix in the x-, y-, z-block order of A.1.
 
     Entry ``(a·V + i, b·V + j)`` is ``Σ_f W_f[a, b] S̄[f, i] S̄[f, j]``: the data term of E^sds
-    (``W_f`` the ρ-weighted blend of the samples matched to f) and ``Gᵀ diag(d) G`` of the
-    non-penetration rows ``n̂ ⊗ S̄_f`` (``W_f = Σ d n̂ n̂ᵀ``) alike. ``W_f`` must be symmetric.
-    With ``full=False`` only the blocks a ≤ b are assembled (the rest is zero): the upper
-    triangle `inequality_qp`'s Cholesky factorisation reads, without the transpose and sum of
-    the full matrix.
+    (``W_f`` the ρ-weighted blend of the samples matched to f). ``W_f`` must be symmetric.
+    (The non-penetration rows' ``Gᵀ diag(d) G``, whose ``W_f`` has rank one, has its own
+    cheaper product in `_constraint_operators`.)
     """
     padded = jnp.concatenate([weights, jnp.zeros((1, 3, 3), weights.dtype)])[patches.members]
     B = patches.stencils  # [P, L, F]
     n_patches, _, width = B.shape
     # The Gram matrix is symmetric: the blocks (a, b) with a ≤ b are computed, as one batched
-    # product per patch; the full matrix adds their transpose (with the diagonal blocks
+    # product per patch, and the full matrix adds their transpose (with the diagonal blocks
     # halved).
     first, second = np.triu_indices(3)
-    scale = np.where((first == second) & full, 0.5, 1.0)
+    scale = np.where(first == second, 0.5, 1.0)
     weighted = (padded[:, :, first, second] * scale[None, None, :])[..., None]  # [P, F, 6, 1]
     right = weighted * jnp.swapaxes(B, 1, 2)[:, :, None, :]
     right = jax.lax.optimization_barrier(right.reshape(n_patches, width, -1))
@@ -177,7 +173,7 @@ def stencil_gram(
     n = 3 * n_control
     upper = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
     upper = upper.reshape(n, n)
-    return upper + upper.T if full else upper
+    return upper + upper.T
 
 
 class FitProblem(eqx.Module):
@@ -1008,8 +1004,8 @@ def _stencil_transpose_times(patches: PatchStencils, values: Float[Array, "VV c"
 
 
 def _constraint_operators(problem: FitProblem, lin: Linearisation):
-    """``x ↦ G x``, ``z ↦ Gᵀ z`` and ``d ↦ Gᵀ diag(d) G`` of the non-penetration rows of
-    `linearised_qp`.
+    """``x ↦ G x``, ``z ↦ Gᵀ z`` and ``(d, M) ↦ M + Gᵀ diag(d) G`` of the non-penetration
+    rows of `linearised_qp` (the operators `inequality_qp` takes).
 
     Row r is ``n̂_r ⊗ S̄_f`` (f = ``lin.rows[r]``) with the fixed vertices' columns zeroed. All
     three run patch by patch on ``problem.patches`` (S̄_f is a row of its patch's stencil).
@@ -1019,7 +1015,8 @@ def _constraint_operators(problem: FitProblem, lin: Linearisation):
     has rank one (the rows hold distinct fine vertices): its blocks (a, b), a ≤ b, are
     ``(n̂_a d B) (n̂_b B)ᵀ`` per patch, with the right factors fixed over the interior-point
     iterations (built here, once a solve) and half the per-iteration intermediate of the
-    general 3 × 3 weights.
+    general 3 × 3 weights. They are added into M (a copy of P) in place: a Gram matrix of
+    zeros and the sum with P cost ≈ 0.6 ms more each iteration.
     """
     patches = problem.patches
     n = problem.initial.shape[0]
@@ -1073,10 +1070,10 @@ def _constraint_operators(problem: FitProblem, lin: Linearisation):
         ]
         return jnp.concatenate(blocks)
 
-    def gram(d):
+    def gram(d, M):  # M + Gᵀ diag(d) G, upper triangle (`inequality_qp` reads no more)
         member_d = jnp.concatenate([jnp.where(lin.active, d, 0.0), jnp.zeros(1, d.dtype)])
         member_d = member_d[member_row]
-        upper = jnp.zeros(9 * n * n, d.dtype)
+        upper = M.reshape(-1)
         for a in range(3):
             left = stencils * (member_normals[a] * member_d)[:, None, :]  # [P, L, F]
             local = left @ right[a]  # the blocks (a, b ≥ a) [P, L, (3 − a) L]

@@ -84,7 +84,8 @@ def inequality_qp(
     *,
     tol: float | Float[ArrayLike, ""] = 1e-9,
     max_iterations: int = 60,
-    weighted_gram: Callable[[Float[Array, " m"]], Float[Array, "n n"]] | None = None,
+    weighted_gram: Callable[[Float[Array, " m"], Float[Array, "n n"]], Float[Array, "n n"]]
+    | None = None,
     products: tuple[Callable[[Float[Array, " n"]], Float[Array, " m"]], Callable] | None = None,
     largest_entry: Float[ArrayLike, ""] | None = None,
 ) -> ConstrainedLSQResult:
@@ -103,10 +104,12 @@ def inequality_qp(
         tol: relative tolerance on the primal and dual residuals and the duality gap (may
             be traced, e.g. to tighten the solves of a loop as it converges).
         max_iterations: most interior-point iterations (usually 10–25 are taken).
-        weighted_gram: ``d ↦ Gᵀ diag(d) G`` [n, n] computed from the structure of ``G`` (the
-            cost of every iteration; e.g. rows that are Kronecker products of sparse stencils);
-            default the dense product, m n² per iteration. Only its upper triangle (with the
-            diagonal) is read: the strictly lower part may hold anything.
+        weighted_gram: ``(d, M) ↦ M + Gᵀ diag(d) G`` [n, n] computed from the structure of
+            ``G`` (the cost of every iteration; e.g. rows that are Kronecker products of sparse
+            stencils); default the dense product, m n² per iteration. ``M`` is ``P`` (given so
+            that a scattered product can add into a copy of it rather than into zeros). Only
+            the result's upper triangle (with the diagonal) is read: the strictly lower part
+            may hold anything.
         products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (six of each
             per iteration; for sparse rows far cheaper than the dense m × n products, which
             are the default). The derivative and the returned residuals use ``G`` itself.
@@ -139,10 +142,10 @@ def inequality_qp(
     # The iterations run on constants; the derivative comes from the KKT conditions below.
     P0, q0, G0, h0 = jax.lax.stop_gradient((P, q, G, h))
 
-    def gram(d):
+    def newton_matrix(d):  # P + Gᵀ diag(d) G
         if weighted_gram is None:
-            return _weighted_gram(G0, d)
-        return jax.lax.stop_gradient(weighted_gram(d))
+            return P0 + _weighted_gram(G0, d)
+        return jax.lax.stop_gradient(weighted_gram(d, P0))
 
     if products is None:
         products = (lambda x: G0 @ x, lambda z: G0.T @ z)
@@ -151,7 +154,7 @@ def inequality_qp(
     if largest_entry is None:
         largest_entry = jnp.max(jnp.abs(G0), initial=0.0)
     scale_G = 1.0 + jax.lax.stop_gradient(largest_entry)
-    state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, gram)
+    state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, newton_matrix)
     x = _implicit_solution(P, q, G, h, state.x, state.z, state.s)
     slack = G @ x - h
     z = state.z
@@ -247,7 +250,7 @@ def _max_step(v: Float[Array, " m"], dv: Float[Array, " m"]) -> Float[Array, ""]
     return jnp.minimum(1.0, jnp.min(ratios, initial=jnp.inf))
 
 
-def _initial_point(P, q, h, products, gram):
+def _initial_point(P, q, h, products, newton_matrix):
     """Mehrotra's start (Nocedal & Wright 2006, sec. 14.2, for the pairs s, z): the penalty
     solution, its slacks and multipliers shifted into the positive orthant, then balanced.
 
@@ -256,7 +259,7 @@ def _initial_point(P, q, h, products, gram):
     metre from their constraints: ≈ 20 % more iterations in the surface fit).
     """
     G_times, G_transpose_times = products
-    x = cho_solve(_upper_cholesky(P + gram(jnp.ones_like(h))), G_transpose_times(h) - q)
+    x = cho_solve(_upper_cholesky(newton_matrix(jnp.ones_like(h))), G_transpose_times(h) - q)
     s = G_times(x) - h
     z = -s
     s = s + jnp.maximum(-1.5 * jnp.min(s, initial=0.0), 0.0)
@@ -273,7 +276,7 @@ def _initial_point(P, q, h, products, gram):
     return x, balance(s, z), balance(z, s)
 
 
-def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, gram) -> _State:
+def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, newton_matrix) -> _State:
     m = h.shape[0]
     G_times, G_transpose_times = products
     scale_q = 1.0 + jnp.max(jnp.abs(q), initial=0.0)
@@ -311,7 +314,7 @@ def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, gram) 
         r_dual, r_primal = state.r_dual, state.r_primal
         s, z = state.s, state.z
         mu = jnp.sum(s * z) / max(m, 1)
-        factor = _upper_cholesky(P + gram(z / s))
+        factor = _upper_cholesky(newton_matrix(z / s))
 
         def newton(r_complementarity):
             rhs = -r_dual + G_transpose_times((r_complementarity - z * r_primal) / s)
@@ -349,7 +352,7 @@ def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, gram) 
             (new.iteration, status.astype(state.status.dtype)),
         )
 
-    x, s, z = _initial_point(P, q, h, products, gram)
+    x, s, z = _initial_point(P, q, h, products, newton_matrix)
     start = point(x, s, z, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
     start = eqx.tree_at(
         lambda st: st.status,

@@ -139,7 +139,8 @@ def test_bad_shapes_raise():
 
 
 def test_structured_products_give_the_dense_solution():
-    # `products` replaces the dense products with G inside the iterations: the same iterates.
+    # `products` and `weighted_gram` replace the dense products with G inside the iterations:
+    # the same iterates.
     A, b, G, h = (jnp.asarray(a) for a in _random_problem(3, offset=-0.5))
     P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
     dense = solve_lsq(A, b, G, h)  # the same QP, compiled for test_matches_clarabel
@@ -153,7 +154,16 @@ def test_structured_products_give_the_dense_solution():
     def transpose_times(z):
         return jax.ops.segment_sum(values * z[row], col, G.shape[1])
 
-    structured = jax.jit(partial(inequality_qp, products=(times, transpose_times)))(P, q, G, h)
+    # `weighted_gram` adds Gᵀ diag(d) G into P; only its upper triangle may be read, so the
+    # strictly lower part is filled with garbage here.
+    lower = jnp.tril(jnp.ones((G.shape[1],) * 2), -1)
+
+    def newton_matrix(d, M):
+        return jnp.where(lower > 0, jnp.nan, M + G.T @ (d[:, None] * G))
+
+    structured = jax.jit(
+        partial(inequality_qp, products=(times, transpose_times), weighted_gram=newton_matrix)
+    )(P, q, G, h)
     assert structured.status == QPStatus.SOLVED
     assert int(structured.iterations) == int(dense.iterations)
     np.testing.assert_allclose(structured.x, dense.x, rtol=1e-10, atol=1e-12)

@@ -1113,7 +1113,13 @@ def linearised_qp(
     pulled = jax.ops.segment_sum(jnp.einsum("kab,kb->ka", W, problem.samples), lin.closest, n_fine)
     linear_data = _stencil_transpose_times(problem.patches, pulled, n).T  # [3, V]
     LtL = problem.laplacian.T @ problem.laplacian
-    prox_weight = settings.damping * jnp.trace(data) / (3 * n)
+    # tr(data) = Σ_k tr(W_k) ||S̄_f||² (f the sample's fine vertex), without reading the
+    # [3V, 3V] matrix (its diagonal is a select over all of it: ≈ 0.9 ms a step).
+    stencil_norms = _to_fine(
+        problem.patches, jnp.sum(problem.patches.stencils**2, axis=1)[..., None], n_fine
+    )
+    data_trace = jnp.sum(jnp.trace(W, axis1=1, axis2=2) * stencil_norms[lin.closest, 0])
+    prox_weight = settings.damping * data_trace / (3 * n)
     prox = jnp.full_like(problem.gamma, jax.lax.stop_gradient(prox_weight))
     diagonal = problem.gamma + prox  # γ_j and the proximal term, per control vertex
     P = 2.0 * (data + jnp.kron(eye, sigma * LtL + jnp.diag(diagonal)))

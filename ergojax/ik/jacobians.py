@@ -29,8 +29,7 @@ from ergojax.ik.residuals import (
     plane_distances,
     posed_support,
 )
-from ergojax.ik.skin import segment_transforms, skin_vertices
-from ergojax.mesh._safe import safe_normalize
+from ergojax.ik.skin import segment_transforms
 
 _PI = 3.141592653589793
 N_SEGMENTS = len(SEGMENTS)
@@ -127,11 +126,8 @@ def point_moments(problem: RelaxationProblem) -> Float[Array, "22 22 4 4"]:
     """
     skin, r = problem.skin, problem.match.support
     homogeneous = jnp.concatenate([skin.rest_vertices, jnp.ones_like(r)[:, None]], axis=1)
-    branches = problem.branches
-    if branches is None:
-        branches = ((0, r.shape[0], tuple(range(3 * N_SEGMENTS + 3))),)
     total = jnp.zeros((N_SEGMENTS + 1, N_SEGMENTS + 1, 4, 4), r.dtype)
-    for start, stop, columns in branches:  # a branch's rows only meet its own segments
+    for start, stop, columns in _branches(problem):  # a branch's rows only meet its segments
         segments = np.asarray(columns[:-3:3]) // 3
         rows = slice(start, stop)
         dense = jnp.concatenate(
@@ -163,19 +159,50 @@ def _point_wrench_moments(moments, transforms):
     return jnp.concatenate([top, bottom], axis=-2)
 
 
-def _branch_gram(lever, turn, direction, weight) -> Float[Array, "c c"]:
-    """Σ_i weight_i g_i g_iᵀ over one branch's rows, g_i = A (l_i × e_i, e_i) for directions e_i.
+def lever_weights(problem: RelaxationProblem) -> tuple[Float[Array, "c b"], ...]:
+    """Pose-independent weights that give every branch's levers of A.2 in one product per pose.
 
-    The features of every vertex are (l_ik × e_i for each segment k, e_i); A, block-diagonal of
-    the joint axes ``turn`` [nb + 1, 3, 3] (the root translation's block is I), turns their Gram
-    matrix into the branch's block of JᵀJ: the sum over vertices never sees the axes.
+    For a branch with segments j (``problem.branches``; one branch of all rows and segments
+    without), the rows w(i, j) x̂_i (x̂_i = (rest position, 1)), ordered (j, coordinate), then
+    ρ_ik = Σ_j δ(j, k) w(i, j) for each segment k, as columns of its b vertices [5 nb, b]: the
+    lever l_ik = Σ_j δ(j, k) w(i, j) T_j x̂_i − ρ_ik p_k is a linear map of these whose
+    coefficients are the segment transforms T_j and origins p_k (``pose_normal_equations``).
+    Cache them in ``problem.lever_weights`` when many normal equations share the skin.
     """
-    features = jnp.concatenate(
-        [jnp.cross(lever, direction[:, None, :]), direction[:, None, :]], axis=1
-    ).reshape(direction.shape[0], -1)
-    size = turn.shape[0]
-    moment = ((features * weight[:, None]).T @ features).reshape(size, 3, size, 3)
-    return jnp.einsum("kcd,kdlf,lef->kcle", turn, moment, turn).reshape(3 * size, 3 * size)
+    skin = problem.skin
+    homogeneous = jnp.concatenate([skin.rest_vertices, jnp.ones_like(skin.weights[:, :1])], axis=1)
+    weights = []
+    for start, stop, columns in _branches(problem):
+        segments = np.asarray(columns[:-3:3]) // 3
+        w = skin.dense_weights[start:stop][:, segments]  # [b, nb]
+        moves = jnp.asarray(DESCENDANTS[np.ix_(segments, segments)].T, w.dtype)  # δ(j, k)
+        carried = (w[:, :, None] * homogeneous[start:stop, None, :]).reshape(stop - start, -1)
+        weights.append(jnp.concatenate([carried, w @ moves], axis=1).T)
+    return tuple(weights)
+
+
+def _branches(problem: RelaxationProblem):
+    if problem.branches is None:
+        return ((0, problem.match.support.shape[0], tuple(range(3 * N_SEGMENTS + 3))),)
+    return problem.branches
+
+
+def _plane_terms(vertices, normals, targets, offsets, r, weights: EnergyWeights, point_norm: bool):
+    """``vertex_terms`` on coordinates first: vertices, normals and targets [3, m]."""
+    height = jnp.sum(normals * vertices, axis=0) - offsets
+    argument = weights.a * height + weights.b
+    slope = -weights.a * r / (_PI * (argument**2 + 1.0))
+    penetration = r * (0.5 - jnp.arctan(argument) / _PI)
+    plane_weight = weights.plane * r**2 + weights.penetration * slope**2
+    along_normal = weights.plane * r**2 * height + weights.penetration * slope * penetration
+    offset = vertices - targets
+    pull = weights.point * (r**2)[None] * offset + along_normal[None] * normals
+    direction = None
+    if point_norm:
+        squared = jnp.sum(offset * offset, axis=0)
+        nonzero = squared > jnp.finfo(offset.dtype).tiny
+        direction = offset / jnp.sqrt(jnp.where(nonzero, squared, 1.0))[None]  # safe_normalize
+    return plane_weight, pull, direction
 
 
 def vertex_terms(
@@ -193,17 +220,23 @@ def vertex_terms(
         ``point_norm`` the unit offset (v_i − v^s_i) / |v_i − v^s_i| along which the m norms
         of E^dp vary (zero where the offset vanishes) [m, 3], else ``None``.
     """
-    r = match.support
-    offset = vertices - match.targets
-    height = plane_distances(vertices, match)
-    argument = weights.a * height + weights.b
-    slope = -weights.a * r / (_PI * (argument**2 + 1.0))
-    penetration = r * (0.5 - jnp.arctan(argument) / _PI)
-    plane_weight = weights.plane * r**2 + weights.penetration * slope**2
-    along_normal = weights.plane * r**2 * height + weights.penetration * slope * penetration
-    pull = weights.point * r[:, None] ** 2 * offset + along_normal[:, None] * match.normals
-    direction = safe_normalize(offset) if point_norm else None
-    return plane_weight, pull, direction
+    plane_weight, pull, direction = _plane_terms(
+        vertices.T,
+        match.normals.T,
+        match.targets.T,
+        match.offsets,
+        match.support,
+        weights,
+        point_norm,
+    )
+    return plane_weight, pull.T, None if direction is None else direction.T
+
+
+def _cross_rows(lever, e):
+    """The rows of l_k × e [3 nb, b] (coordinate, segment), from l [3, nb, b] and e [3, b]."""
+    x, y, z = lever
+    ex, ey, ez = e[0][None], e[1][None], e[2][None]
+    return jnp.concatenate([y * ez - z * ey, z * ex - x * ez, x * ey - y * ex])
 
 
 def pose_normal_equations(
@@ -220,64 +253,77 @@ def pose_normal_equations(
       closed forms of the pose-independent ``point_moments`` (s_k = (a_k, p_k × a_k), the
       joint's screw) — no sum over vertices;
     - E^dt and E^p (and E^dp with ``point_norm``): the Gram matrix of the per-vertex features
-      (l_ik × n^s_i, n^s_i), weighted by λ_dt r_i² + λ_p (∂E^p_i/∂h)², turned by the joint axes
-      afterwards (A Q Aᵀ, A block-diagonal of the axes): the vertex sum never sees the axes;
+      (l_ik × n^s_i, n^s_i) in world coordinates, weighted by λ_dt r_i² + λ_p (∂E^p_i/∂h)²,
+      turned by the joint axes afterwards (A Q Aᵀ, A block-diagonal of the axes): the vertex
+      sum never sees the axes;
     - Jᵀr: the per-vertex pull (the gradient of the energy with respect to v_i) as one moment
       Σ_i l_ik × pull_i per segment, dotted with the axes.
 
-    With ``problem.branches`` each branch's rows use only its segments (dense [rows, segments]
-    products, no gathers per vertex); without, one branch holds every row and segment.
+    Each branch of ``problem.branches`` uses only its own segments: its levers are one product
+    of the transforms with the pose-independent ``lever_weights``, and its vertices are the
+    levers of the root segment (which moves them all); everything per vertex is laid out
+    coordinates first, so the products are plain matrix products over the branch's vertices.
     ``normal_equations`` for ``ergojax.solvers.bounded_least_squares``.
 
     Args:
         pose: θ [66].
-        problem: the relaxation data (``RelaxationProblem``); ``problem.point_moments`` is used
-            when set, else computed (``point_moments``).
+        problem: the relaxation data (``RelaxationProblem``); ``problem.point_moments`` and
+            ``problem.lever_weights`` are used when set, else computed.
 
     Returns:
         (JᵀJ [66, 66], Jᵀr [66]), equal to those of ``pose_jacobian`` and ``pose_residual``.
     """
-    skin, match, weights = problem.skin, problem.match, problem.weights
-    r = match.support
+    match, weights = problem.match, problem.weights
     n = pose.shape[0]
     rotations, origins = forward_kinematics(problem.rest_joints, pose, problem.euler_orders)
     axes = angle_axes(pose, problem.euler_orders)  # [21, 3 (angle), 3]
     transforms = segment_transforms(rotations, origins, problem.rest_joints)
     eye = jnp.eye(3, dtype=pose.dtype)
-    homogeneous = jnp.concatenate([skin.rest_vertices, jnp.ones_like(r)[:, None]], axis=1)
-    branches = problem.branches
-    if branches is None:
-        branches = ((0, r.shape[0], tuple(range(n))),)
+    levers = lever_weights(problem) if problem.lever_weights is None else problem.lever_weights
 
-    vertices = skin_vertices(skin, problem.rest_joints, rotations, origins)
-    plane_weight, pull, direction = vertex_terms(vertices, match, weights, problem.point_norm)
-
+    # In world coordinates: the 3 columns of a segment are the x, y, z of its lever moments.
     normal = jnp.zeros((n, n), pose.dtype)
     gradient = jnp.zeros(n, pose.dtype)
-    for start, stop, columns in branches:
-        segments = np.asarray(columns[:-3:3]) // 3  # the branch's segments, sorted
+    for (start, stop, columns), carried in zip(_branches(problem), levers, strict=True):
+        segments = np.asarray(columns[:-3:3]) // 3  # the branch's segments, sorted: root first
+        count = segments.size
+        moves = np.asarray(DESCENDANTS[np.ix_(segments, segments)].T, float)  # δ(j, k)
+        # l_ik,d = Σ_ja δ(j, k) T_j,da w(i, j) x̂_ia − p_k,d ρ_ik: rows (d, k), columns (j, a; k').
+        moved = moves.T[None, :, :, None] * jnp.transpose(transforms[segments], (1, 0, 2))[:, None]
+        moved = moved.reshape(3 * count, 4 * count)  # [d, k, j, a]
+        offsets = -np.eye(count)[None] * origins[segments].T[:, :, None]  # [d, k, k']
+        lever = jnp.concatenate([moved, offsets.reshape(3 * count, count)], axis=1) @ carried
+        lever = lever.reshape(3, count, stop - start)  # [d, k, i]
         rows = slice(start, stop)
-        w = skin.dense_weights[rows][:, segments]  # [b, nb]
-        follow = jnp.einsum("ia,jda->ijd", homogeneous[rows], transforms[segments])  # u(i, j)
-        moves = jnp.asarray(DESCENDANTS[np.ix_(segments, segments)].T, pose.dtype)  # δ(j, k)
-        lever = (
-            jnp.einsum("ij,jk,ijd->ikd", w, moves, follow)
-            - (w @ moves)[..., None] * (origins[segments][None])
-        )  # [b, nb, 3]
-        turn = jnp.concatenate([axes[segments], eye[None]])  # [nb + 1, 3 (angle), 3]
-        block = _branch_gram(lever, turn, match.normals[rows], plane_weight[rows])
+        normals, r = match.normals[rows].T, match.support[rows]
+        vertices = lever[:, 0] + carried[4 * count][None] * origins[segments[0]][:, None]  # [3, b]
+        plane_weight, pull, direction = _plane_terms(
+            vertices,
+            normals,
+            match.targets[rows].T,
+            match.offsets[rows],
+            r,
+            weights,
+            problem.point_norm,
+        )
+        features = jnp.concatenate([_cross_rows(lever, normals), normals])  # [3 nb + 3, b]
+        block = (features * plane_weight[None]) @ features.T
         if problem.point_norm:
-            block = block + _branch_gram(lever, turn, direction[rows], weights.point * r[rows] ** 2)
-        embed = jnp.asarray(np.eye(n)[:, columns], pose.dtype)  # the branch's columns of θ
-        normal = normal + embed @ block @ embed.T
-        outer = jnp.einsum("ikb,ic->kbc", lever, pull[rows])  # Σ_i l_ik pull_iᵀ, one product
-        torque = jnp.stack(  # Σ_i l_ik × pull_i [nb, 3]
-            [outer[:, b, c] - outer[:, c, b] for b, c in ((1, 2), (2, 0), (0, 1))], axis=-1
+            features = jnp.concatenate([_cross_rows(lever, direction), direction])
+            block = block + (features * (weights.point * r**2)[None]) @ features.T
+        outer = (lever.reshape(3 * count, -1) @ pull.T).reshape(3, count, 3)  # Σ_i l_ikd pull_ie
+        moment = jnp.concatenate(  # Σ_i l_ik × pull_i, then Σ_i pull_i
+            [outer[1, :, 2] - outer[2, :, 1], outer[2, :, 0] - outer[0, :, 2]]
+            + [outer[0, :, 1] - outer[1, :, 0], jnp.sum(pull, axis=1)]
         )
-        moment = jnp.concatenate(
-            [jnp.einsum("kd,kcd->kc", torque, axes[segments]).reshape(-1), jnp.sum(pull[rows], 0)]
-        )
-        gradient = gradient + embed @ moment
+        world = np.concatenate([(3 * segments + np.arange(3)[:, None]).reshape(-1), columns[-3:]])
+        normal = normal.at[np.ix_(world, world)].add(block)
+        gradient = gradient.at[world].add(moment)
+    turn = jnp.concatenate([axes, eye[None]])  # the root translation: world coordinates
+    turn = turn[:, :, None, :] * jnp.eye(N_SEGMENTS + 1, dtype=pose.dtype)[:, None, :, None]
+    turn = turn.reshape(n, n)  # block-diagonal: row 3k + c is the axis a_kc
+    normal = turn @ normal @ turn.T
+    gradient = turn @ gradient
 
     if not problem.point_norm:
         moments = point_moments(problem) if problem.point_moments is None else problem.point_moments

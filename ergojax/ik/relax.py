@@ -24,7 +24,12 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ergojax.body import POSE_SIZE, Body, pose_bounds, pose_vector
 from ergojax.errors import ErgoJaxError, NameLookupError, RangeError, ShapeError
-from ergojax.ik.jacobians import point_moments, pose_normal_equations, vertex_terms
+from ergojax.ik.jacobians import (
+    lever_weights,
+    point_moments,
+    pose_normal_equations,
+    vertex_terms,
+)
 from ergojax.ik.residuals import (
     Correspondence,
     EnergyWeights,
@@ -270,9 +275,12 @@ def _relax(
     """Root-translation lift, then the outer loop of closest points around the bounded inner
     solve (one compiled function)."""
     normal_equations = pose_normal_equations if analytic else None  # else jacfwd's J
-    if analytic:  # E^dp's JᵀJ from moments of the support, the same for every step
+    if analytic:  # E^dp's JᵀJ from moments of the support and the levers' weights: every step's
         problem = eqx.tree_at(
-            lambda p: p.point_moments, problem, point_moments(problem), is_leaf=lambda x: x is None
+            lambda p: (p.point_moments, p.lever_weights),
+            problem,
+            (point_moments(problem), lever_weights(problem)),
+            is_leaf=lambda x: x is None,
         )
     start = problem.initial_pose
     start_support = posed_support(start, problem)

@@ -82,6 +82,8 @@ class RelaxationProblem(eqx.Module):
         euler_orders: the body's Euler order per segment (``Body.euler_orders``). Static.
         point_moments: ``ergojax.ik.point_moments`` of ``skin`` and ``match.support``, cached
             for ``pose_normal_equations`` [22, 22, 4, 4]; ``None`` computes them per call.
+        lever_weights: ``ergojax.ik.jacobians.lever_weights`` of ``skin`` and ``branches``, cached
+            for ``pose_normal_equations``; ``None`` computes them per call.
         branches: the rows sorted by body branch (``ergojax.ik.skin.branch_order``): for each
             branch ``(start, stop, columns)``, so that ``pose_normal_equations`` forms JᵀJ from
             small dense blocks; rows outside every branch must have zero support. ``None``: one
@@ -96,6 +98,7 @@ class RelaxationProblem(eqx.Module):
     point_norm: bool = eqx.field(static=True, default=False)
     euler_orders: tuple[str, ...] = eqx.field(static=True, default=EULER_ORDERS)
     point_moments: Float[Array, "22 22 4 4"] | None = None
+    lever_weights: tuple[Float[Array, "c b"], ...] | None = None
     branches: tuple[tuple[int, int, tuple[int, ...]], ...] | None = eqx.field(
         static=True, default=None
     )

@@ -21,6 +21,7 @@ from ergojax.ik import (
     relaxation_jacobian,
     relaxation_residual,
 )
+from ergojax.ik.jacobians import lever_weights
 from ergojax.ik.relax import _lift_normal_equations, _lift_residual
 from ergojax.ik.skin import branch_order, skin_vertices, sparse_skin
 from ergojax.solvers import check_jacobian
@@ -129,9 +130,12 @@ def test_normal_equations_equal_the_products_of_the_jacobian(body, point_norm):
     np.testing.assert_allclose(
         jax.jit(point_moments)(branched), moments, atol=1e-12 * np.abs(moments).max()
     )
-    # Per call, with the moments cached and by branch (as relax_pose does): the same products.
-    # (By branch once: the norm form of E^dp runs both of its block products.)
-    for args in (problem, cached) + ((branched,) if point_norm else ()):
+    # Per call (one branch of every row), with the moments cached, and by branch with the levers'
+    # weights cached too (as relax_pose does): the same products.
+    levered = eqx.tree_at(
+        lambda p: p.lever_weights, branched, lever_weights(branched), is_leaf=lambda x: x is None
+    )
+    for args in (problem, cached, levered):
         normal, gradient = jax.jit(pose_normal_equations)(pose, args)
         np.testing.assert_allclose(
             normal, J.T @ J, rtol=0, atol=1e-12 * float(jnp.abs(J.T @ J).max())

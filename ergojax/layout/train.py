@@ -41,11 +41,15 @@ it on the shipped bedroom model (2.1e-3 with σ = 4 bins). A larger λ does not 
 samples get worse (they leave the room). The candidates' expectation has a gradient 0.16 of the
 cross-entropy's at λ = 1 (8 candidates, 16 tokens per layout), and it moves probability between a
 token's likely values however far apart they are. Measured with ``experiments/layout_ablation.py``
-(``small`` preset, 12 epochs, 4000 synthetic bedrooms at flaw rate 0.5, seed 0, samples without the
-sampler's checks): against the data's mean E of 1.584, the baseline's samples are 2.5 % lower,
-weight-only 13.6 %, loss-only 3.3 % and full 14.4 % with eq. 5.10; loss-only 18.9 % and full 19.6 %
-lower with the candidates (category KL 0.035 and 0.039 against the baseline's 0.044). With the
-sampler's checks on, every variant's samples are 42-46 % below the data, with or without L_E.
+(``small`` preset, 12 epochs, 4000 synthetic bedrooms at flaw rate 0.5, seeds 0, 1 and 2; samples
+without the sampler's checks; mean E against the data's, per seed): baseline −2.5 / +3.6 / +4.5 %,
+weight-only −13.6 / −7.6 / −10.5 %; with eq. 5.10 loss-only −3.3 / +3.4 % (seeds 0, 1), i.e. no
+effect; with the candidates loss-only −19.0 / −23.4 / −18.2 % and full −19.6 / −9.0 / −15.7 %
+(category KL 0.035-0.086, the baseline's 0.044-0.067). Full trails loss-only because its β_E = E(S)
+averages 0.32: on seed 1, λ = 3 gives full −19.7 % and ``loss_scale_quantile=0.95`` −18.3 %, so
+the sample weighting adds nothing measurable on top of the candidates' L_E. With the sampler's
+checks on, every variant's samples are 36-46 % below the data; loss-only with the candidates is
+then the lowest on every seed (0.870 / 0.935 / 0.884 against the baseline's 0.876 / 0.989 / 0.966).
 """
 
 import dataclasses

@@ -150,30 +150,35 @@ def stencil_gram(
     patches: PatchStencils,
     weights: Float[Array, "VV 3 3"],
     n_control: int,
+    *,
+    add_to: Float[Array, "n n"] | None = None,
 ) -> Float[Array, "n n"]:
     """``Σ_f W_f ⊗ S̄_fᵀ S̄_f`` as a [3V, 3V] matrix in the x-, y-, z-block order of A.1.
 
     Entry ``(a·V + i, b·V + j)`` is ``Σ_f W_f[a, b] S̄[f, i] S̄[f, j]``: the data term of E^sds
-    (``W_f`` the ρ-weighted blend of the samples matched to f). ``W_f`` must be symmetric.
-    (The non-penetration rows' ``Gᵀ diag(d) G``, whose ``W_f`` has rank one, has its own
-    cheaper product in `_constraint_operators`.)
+    (``W_f`` the ρ-weighted blend of the samples matched to f) and ``Gᵀ diag(d) G`` of the
+    non-penetration rows ``n̂ ⊗ S̄_f`` (``W_f = Σ d n̂ n̂ᵀ``) alike. ``W_f`` must be symmetric.
+    With ``add_to`` (a [3V, 3V] matrix) only the blocks a ≤ b are assembled, added into a
+    copy of it: the upper triangle `inequality_qp`'s Cholesky factorisation reads, without the
+    transpose and sum of the full matrix, and without a matrix of zeros and a sum with P.
     """
     padded = jnp.concatenate([weights, jnp.zeros((1, 3, 3), weights.dtype)])[patches.members]
     B = patches.stencils  # [P, L, F]
     n_patches, _, width = B.shape
     # The Gram matrix is symmetric: the blocks (a, b) with a ≤ b are computed, as one batched
-    # product per patch, and the full matrix adds their transpose (with the diagonal blocks
+    # product per patch; the full matrix adds their transpose (with the diagonal blocks
     # halved).
+    full = add_to is None
     first, second = np.triu_indices(3)
-    scale = np.where(first == second, 0.5, 1.0)
+    scale = np.where((first == second) & full, 0.5, 1.0)
     weighted = (padded[:, :, first, second] * scale[None, None, :])[..., None]  # [P, F, 6, 1]
     right = weighted * jnp.swapaxes(B, 1, 2)[:, :, None, :]
     right = jax.lax.optimization_barrier(right.reshape(n_patches, width, -1))
     local = B @ right  # [P, L, 6 L]
     n = 3 * n_control
-    upper = jnp.zeros(n * n, weights.dtype).at[patches.gram_slots].add(local.reshape(-1))
-    upper = upper.reshape(n, n)
-    return upper + upper.T
+    base = jnp.zeros(n * n, weights.dtype) if full else add_to.reshape(-1)
+    upper = base.at[patches.gram_slots].add(local.reshape(-1)).reshape(n, n)
+    return upper + upper.T if full else upper
 
 
 class FitProblem(eqx.Module):
@@ -1011,18 +1016,15 @@ def _constraint_operators(problem: FitProblem, lin: Linearisation):
     three run patch by patch on ``problem.patches`` (S̄_f is a row of its patch's stencil).
     The products go one x-, y-, z-block at a time: small batched products and a scatter of
     P · L entries instead of gathers of every row's stencil from [V, 3] (≈ 5× faster on CPU).
-    The Gram matrix is `stencil_gram`'s upper triangle for ``W_f = d_r n̂_r n̂_rᵀ``, which
-    has rank one (the rows hold distinct fine vertices): its blocks (a, b), a ≤ b, are
-    ``(n̂_a d B) (n̂_b B)ᵀ`` per patch, with the right factors fixed over the interior-point
-    iterations (built here, once a solve) and half the per-iteration intermediate of the
-    general 3 × 3 weights. They are added into M (a copy of P) in place: a Gram matrix of
-    zeros and the sum with P cost ≈ 0.6 ms more each iteration.
+    The Gram matrix is `stencil_gram`'s upper triangle, added into M (a copy of P). (Its
+    weights ``d n̂ n̂ᵀ`` have rank one, as the rows hold distinct fine vertices; the three
+    products ``(n̂_a d B)(n̂_b B)ᵀ``, b ≥ a, that this allows were slower: 1.47 against
+    0.84 ms for the GEMMs, and their right factors cost 2 ms a solve.)
     """
     patches = problem.patches
     n = problem.initial.shape[0]
     n_fine = problem.subdivision.shape[0]
     n_rows = lin.rows.shape[0]
-    n_patches, support, _ = patches.stencils.shape
     members = patches.members.reshape(-1)
     # Where each row's fine vertex sits among the patch members, and each member's row
     # (n_rows: none; padding members are n_fine).
@@ -1040,17 +1042,10 @@ def _constraint_operators(problem: FitProblem, lin: Linearisation):
     normals = jnp.concatenate([normals, jnp.zeros((1, 3), normals.dtype)])
     member_normals = [normals[:, a][member_row] for a in range(3)]  # [P, F] each
     stencils = patches.stencils * problem.free[patches.columns][:, :, None]  # [P, L, F]
-    # Block row a's right factor: (n̂_b B)ᵀ for b = a, …, 2 side by side [P, F, (3 − a) L]
-    # (three arrays: slices of one would be copied every iteration).
-    factors = [member_normals[b][:, :, None] * jnp.swapaxes(stencils, 1, 2) for b in range(3)]
-    right = [jnp.concatenate(factors[a:], axis=2) for a in range(3)]
-    # Where block row a's blocks go (its pairs (a, b) start at a's index among the triu
-    # pairs); sliced here, as slices taken in the loop are copied every iteration.
-    gram_slots = patches.gram_slots.reshape(n_patches, support, -1)
-    slots = [
-        gram_slots[:, :, start * support : (start + 3 - a) * support]
-        for a, start in enumerate((0, 3, 5))
-    ]
+    # The fixed columns are zero in the stencils, so the Gram matrix needs no masking (and M,
+    # which holds P's identity rows for them, keeps those).
+    free_patches = eqx.tree_at(lambda p: p.stencils, patches, stencils)
+    outer = lin.plane_normals[:, :, None] * lin.plane_normals[:, None, :]
 
     def times(x):
         blocks = x.reshape(3, n)
@@ -1071,14 +1066,9 @@ def _constraint_operators(problem: FitProblem, lin: Linearisation):
         return jnp.concatenate(blocks)
 
     def gram(d, M):  # M + Gᵀ diag(d) G, upper triangle (`inequality_qp` reads no more)
-        member_d = jnp.concatenate([jnp.where(lin.active, d, 0.0), jnp.zeros(1, d.dtype)])
-        member_d = member_d[member_row]
-        upper = M.reshape(-1)
-        for a in range(3):
-            left = stencils * (member_normals[a] * member_d)[:, None, :]  # [P, L, F]
-            local = left @ right[a]  # the blocks (a, b ≥ a) [P, L, (3 − a) L]
-            upper = upper.at[slots[a]].add(local)
-        return upper.reshape(3 * n, 3 * n)
+        d = jnp.where(lin.active, d, 0.0)
+        weights = jax.ops.segment_sum(d[:, None, None] * outer, lin.rows, n_fine)
+        return stencil_gram(free_patches, weights, n, add_to=M)
 
     return times, transpose_times, gram
 

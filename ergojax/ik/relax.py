@@ -275,7 +275,7 @@ def _relax(
     """Root-translation lift, then the outer loop of closest points around the bounded inner
     solve (one compiled function)."""
     normal_equations = pose_normal_equations if analytic else None  # else jacfwd's J
-    if analytic:  # E^dp's JᵀJ from moments of the support and the levers' weights: every step's
+    if analytic:  # the pose-independent parts of every step's normal equations, computed once
         problem = eqx.tree_at(
             lambda p: (p.point_moments, p.lever_weights),
             problem,

@@ -49,7 +49,8 @@ effect; with the candidates loss-only −19.0 / −23.4 / −18.2 % and full −
 averages 0.32: on seed 1, λ = 3 gives full −19.7 % and ``loss_scale_quantile=0.95`` −18.3 %, so
 the sample weighting adds nothing measurable on top of the candidates' L_E. With the sampler's
 checks on, every variant's samples are 36-46 % below the data; loss-only with the candidates is
-then the lowest on every seed (0.870 / 0.935 / 0.884 against the baseline's 0.876 / 0.989 / 0.966).
+then below the baseline on every seed (0.870 / 0.935 / 0.884 against 0.876 / 0.989 / 0.966) and the
+lowest on average, though not on seed 0 (eq. 5.10's full 0.852, weight-only 0.862).
 """
 
 import dataclasses

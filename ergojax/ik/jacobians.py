@@ -30,6 +30,7 @@ from ergojax.ik.residuals import (
     posed_support,
 )
 from ergojax.ik.skin import segment_transforms
+from ergojax.mesh._safe import safe_normalize
 
 _PI = 3.141592653589793
 N_SEGMENTS = len(SEGMENTS)
@@ -197,11 +198,7 @@ def _plane_terms(vertices, normals, targets, offsets, r, weights: EnergyWeights,
     along_normal = weights.plane * r**2 * height + weights.penetration * slope * penetration
     offset = vertices - targets
     pull = weights.point * (r**2)[None] * offset + along_normal[None] * normals
-    direction = None
-    if point_norm:
-        squared = jnp.sum(offset * offset, axis=0)
-        nonzero = squared > jnp.finfo(offset.dtype).tiny
-        direction = offset / jnp.sqrt(jnp.where(nonzero, squared, 1.0))[None]  # safe_normalize
+    direction = safe_normalize(offset, axis=0) if point_norm else None
     return plane_weight, pull, direction
 
 

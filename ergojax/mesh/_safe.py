@@ -15,9 +15,9 @@ def safe_norm(x: Float[Array, "... d"]) -> Float[Array, "..."]:
     return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, squared, 1)), 0)
 
 
-def safe_normalize(x: Float[Array, "... d"]) -> Float[Array, "... d"]:
-    """Unit vectors along the last axis; the zero vector maps to zero with a finite gradient."""
-    squared = jnp.sum(x * x, axis=-1, keepdims=True)
+def safe_normalize(x: Float[Array, "... d"], axis: int = -1) -> Float[Array, "... d"]:
+    """Unit vectors along ``axis``; the zero vector maps to zero with a finite gradient."""
+    squared = jnp.sum(x * x, axis=axis, keepdims=True)
     nonzero = squared > jnp.finfo(x.dtype).tiny
     return x / jnp.sqrt(jnp.where(nonzero, squared, 1))
 

@@ -126,6 +126,22 @@ def _batch_of_one(tree):
     return jax.tree.map(lambda a: a[None], tree)
 
 
+_NAMES = ("orientation", "x", "y", "width", "depth")
+
+
+def _hand_swapped_loss(scene, quantizer, j, a, v):
+    """The stand-in loss of ``scene`` with attribute a of object j set to (fractional) bin v."""
+    low, high = np.asarray(quantizer.low), np.asarray(quantizer.high)
+    value = (
+        v * 2 * math.pi / RESOLUTION
+        if a == 0
+        else low[a - 1] + v * (high[a - 1] - low[a - 1]) / 255
+    )
+    field = getattr(scene, _NAMES[a])
+    swapped = eqx.tree_at(lambda s: getattr(s, _NAMES[a]), scene, field.at[j].set(value))
+    return float(_single_loss(swapped))
+
+
 @jax.jit
 def _exact_losses(log_probs, scene, quantizer):
     losses, valid = ergonomic_token_losses(
@@ -138,21 +154,13 @@ def test_vectorised_ergonomic_loss_equals_per_token_loop(swap_case):
     scene, quantizer, log_probs = swap_case
     losses, valid = _exact_losses(log_probs, scene, quantizer)
     n_objects = int(np.asarray(scene.mask).sum())
-    names = ("orientation", "x", "y", "width", "depth")
-    low, high = np.asarray(quantizer.low), np.asarray(quantizer.high)
     for t in range(losses.shape[0]):
         j, a = 1 + t // 5, t % 5
         assert bool(valid[t]) == (j < n_objects)
         row = 6 * j + a + 1  # the logits row that predicts attribute a of object j
         v = _reference_expectation(np.asarray(log_probs[row, :RESOLUTION]), 1.0, a == 0)
-        value = (
-            v * 2 * math.pi / RESOLUTION
-            if a == 0
-            else low[a - 1] + v * (high[a - 1] - low[a - 1]) / 255
-        )
-        field = getattr(scene, names[a])
-        swapped = eqx.tree_at(lambda s, n=names[a]: getattr(s, n), scene, field.at[j].set(value))
-        assert float(losses[t]) == pytest.approx(float(_single_loss(swapped)), rel=1e-9, abs=1e-12)
+        expected = _hand_swapped_loss(scene, quantizer, j, a, v)
+        assert float(losses[t]) == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
 @jax.jit
@@ -166,33 +174,19 @@ def _candidate_losses(log_probs, scene, quantizer):
 def test_candidate_loss_is_the_expected_loss_over_the_three_likeliest_values(swap_case):
     scene, quantizer, log_probs = swap_case
     losses, valid = _candidate_losses(log_probs, scene, quantizer)
-    names = ("orientation", "x", "y", "width", "depth")
-    low, high = np.asarray(quantizer.low), np.asarray(quantizer.high)
     for t in np.flatnonzero(np.asarray(valid)):
         j, a = 1 + t // 5, t % 5
         p = np.exp(np.asarray(log_probs[6 * j + a + 1, :RESOLUTION]))
         top = np.argsort(-p)[:3]
-        expected = 0.0
-        for b in top:
-            value = (
-                b * 2 * math.pi / RESOLUTION
-                if a == 0
-                else low[a - 1] + b * (high[a - 1] - low[a - 1]) / 255
-            )
-            field = getattr(scene, names[a])
-            swapped = eqx.tree_at(
-                lambda s, n=names[a]: getattr(s, n), scene, field.at[j].set(value)
-            )
-            expected += p[b] / p[top].sum() * float(_single_loss(swapped))
+        expected = sum(
+            p[b] / p[top].sum() * _hand_swapped_loss(scene, quantizer, j, a, b) for b in top
+        )
         assert float(losses[t]) == pytest.approx(expected, rel=1e-9, abs=1e-12)
     # its gradient moves probability towards the candidate with the lowest loss
     row, t = 6 * 2 + 1 + 1, 5 + 1  # x of object 2 (the bed)
     grad = jax.grad(lambda lp: _candidate_losses(lp, scene, quantizer)[0][t])(log_probs)
     top = np.argsort(-np.asarray(log_probs[row, :RESOLUTION]))[:3]
-    scores = []
-    for b in top:
-        x = scene.x.at[2].set(low[0] + b * (high[0] - low[0]) / 255)
-        scores.append(float(_single_loss(eqx.tree_at(lambda s: s.x, scene, x))))
+    scores = [_hand_swapped_loss(scene, quantizer, 2, 1, b) for b in top]
     assert int(top[np.argmin(np.asarray(grad[row])[top])]) == int(top[np.argmin(scores)])
 
 

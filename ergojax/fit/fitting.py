@@ -42,8 +42,8 @@ instead of K · (3V)²). The interior-point iterations apply the non-penetration
 Each sample's closest fine vertex and the fine vertices' planes come from one host search
 with k-d trees (`_host_search`: ≈ 12 ms a linearisation on the benchmark, where the patch-box
 search of `grouped_closest_vertices` in XLA took ≈ 18 ms on its own). The early steps'
-interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 7–9 iterations
-instead of ≈ 16–17 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
+interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 4–6 iterations
+instead of ≈ 12–13 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
 derivatives in ρ and σ need is compiled in but only runs where they are taken.
 """
 

@@ -7,10 +7,12 @@ Solves the convex quadratic program
 and, through it, the constrained linear least-squares problem of thesis eq. 3.1
 ``min ||A x − b||² + λ||x||²  s.t.  G x ≥ h`` (MATLAB's ``lsqlin``, which the thesis uses,
 runs an interior-point method too). The method is Mehrotra's predictor–corrector on the slack
-form ``G x − s = h, s ≥ 0`` (Nocedal & Wright 2006, Alg. 16.4): every iteration factors the
-reduced Newton matrix ``P + Gᵀ diag(z / s) G`` once (Cholesky, n × n) and uses it for the
-affine and the centred step. It is meant for a few hundred unknowns and thousands of
-constraints, the size of one surface-fitting step (sec. 3.4, A.1).
+form ``G x − s = h, s ≥ 0`` (Nocedal & Wright 2006, Alg. 16.4) with Gondzio's centrality
+correctors (Colombo & Gondzio 2008): every iteration factors the reduced Newton matrix
+``P + Gᵀ diag(z / s) G`` once (Cholesky, n × n) and uses it for the affine and the centred
+step and for up to ``correctors`` corrections of the latter, each only a solve. It is meant for
+a few hundred unknowns and thousands of constraints, the size of one surface-fitting step
+(sec. 3.4, A.1), where the factorisation is the cost of an iteration.
 
 The solution is differentiable with respect to ``P, q, G, h`` by implicit differentiation of
 the KKT conditions at the solution (Amos & Kolter 2017, OptNet): no unrolling.
@@ -28,6 +30,14 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from ergojax.errors import ShapeError
 
 _STEP_TO_BOUNDARY = 0.99  # fraction of the longest feasible step taken (keeps s, z > 0)
+# Gondzio's centrality correctors (Colombo & Gondzio 2008): a corrector aims at the step
+# min(1, growth · α + reach), moves the products s_i z_i outside [band, 1/band] · σμ back to
+# the band's edge, and is kept where its step is at least α + gain · (aim − α). Chosen on
+# the ten QPs of the surface-fitting benchmark's fit: 74 iterations instead of 102.
+_CORRECTOR_GROWTH = 1.5
+_CORRECTOR_REACH = 0.1
+_CORRECTOR_BAND = 0.3
+_CORRECTOR_GAIN = 0.1
 
 
 class QPStatus(enum.IntEnum):
@@ -84,6 +94,7 @@ def inequality_qp(
     *,
     tol: float | Float[ArrayLike, ""] = 1e-9,
     max_iterations: int = 60,
+    correctors: int = 3,
     weighted_gram: Callable[[Float[Array, " m"], Float[Array, "n n"]], Float[Array, "n n"]]
     | None = None,
     products: tuple[Callable[[Float[Array, " n"]], Float[Array, " m"]], Callable] | None = None,
@@ -104,15 +115,20 @@ def inequality_qp(
         tol: relative tolerance on the primal and dual residuals and the duality gap (may
             be traced, e.g. to tighten the solves of a loop as it converges).
         max_iterations: most interior-point iterations (usually 10–25 are taken).
+        correctors: most centrality correctors per iteration (Gondzio's; 0: Mehrotra's
+            predictor–corrector alone). Each costs a solve with the iteration's factorisation
+            and is kept only where it lengthens the step enough: on the QPs of a surface fit,
+            3 took 27 % fewer iterations than none, at about a tenth of an iteration each.
         weighted_gram: ``(d, M) ↦ M + Gᵀ diag(d) G`` [n, n] computed from the structure of
             ``G`` (the cost of every iteration; e.g. rows that are Kronecker products of sparse
             stencils); default the dense product, m n² per iteration. ``M`` is ``P`` (given so
             that a scattered product can add into a copy of it rather than into zeros). Only
             the result's upper triangle (with the diagonal) is read: the strictly lower part
             may hold anything.
-        products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (six of each
-            per iteration; for sparse rows far cheaper than the dense m × n products, which
-            are the default). The derivative and the returned residuals use ``G`` itself.
+        products: ``(x ↦ G x, z ↦ Gᵀ z)`` computed from the structure of ``G`` (three of
+            each per iteration and one per corrector; for sparse rows far cheaper than the
+            dense m × n products, which are the default). The derivative and the returned
+            residuals use ``G`` itself.
         largest_entry: ``max |G_ij|`` where the structure gives it (the scale of the
             infeasibility test); default computed from ``G``. With it, ``weighted_gram`` and
             ``products``, the iterations never read ``G``: a caller that takes neither the
@@ -135,6 +151,8 @@ def inequality_qp(
 
     References:
         Nocedal & Wright, *Numerical Optimization*, 2nd ed. (2006), sec. 16.6.
+        Colombo & Gondzio, "Further development of multiple centrality correctors for
+        interior point methods", *Comput. Optim. Appl.* 41 (2008).
         Amos & Kolter, "OptNet: Differentiable Optimization as a Layer" (ICML 2017).
     """
     P, q, G, h = (jnp.asarray(a) for a in (P, q, G, h))
@@ -154,7 +172,9 @@ def inequality_qp(
     if largest_entry is None:
         largest_entry = jnp.max(jnp.abs(G0), initial=0.0)
     scale_G = 1.0 + jax.lax.stop_gradient(largest_entry)
-    state = _interior_point(P0, q0, h0, products, scale_G, tol, max_iterations, newton_matrix)
+    state = _interior_point(
+        P0, q0, h0, products, scale_G, tol, max_iterations, correctors, newton_matrix
+    )
     x = _implicit_solution(P, q, G, h, state.x, state.z, state.s)
     slack = G @ x - h
     z = state.z
@@ -276,15 +296,17 @@ def _initial_point(P, q, h, products, newton_matrix):
     return x, balance(s, z), balance(z, s)
 
 
-def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, newton_matrix) -> _State:
+def _interior_point(
+    P, q, h, products, scale_G, tol, max_iterations: int, correctors: int, newton_matrix
+) -> _State:
     m = h.shape[0]
     G_times, G_transpose_times = products
     scale_q = 1.0 + jnp.max(jnp.abs(q), initial=0.0)
     scale_h = 1.0 + jnp.max(jnp.abs(h), initial=0.0)
 
     # The products with G are the cost of an iteration besides the factorisation: the
-    # residuals are computed once per iterate and kept in the state (four more products go
-    # into the two Newton solves).
+    # residuals are computed once per iterate and kept in the state (two more go into each
+    # Newton solve).
     def point(x, s, z, iteration, status):
         r_dual = P @ x + q - G_transpose_times(z)
         r_primal = G_times(x) - s - h
@@ -323,12 +345,51 @@ def _interior_point(P, q, h, products, scale_G, tol, max_iterations: int, newton
             dz = (r_complementarity - z * ds) / s
             return dx, ds, dz
 
-        dx, ds, dz = newton(-s * z)
-        alpha = jnp.minimum(_max_step(s, ds), _max_step(z, dz))
+        def step_length(direction):
+            _, ds, dz = direction
+            return jnp.minimum(_max_step(s, ds), _max_step(z, dz))
+
+        affine = newton(-s * z)
+        alpha = step_length(affine)
+        _, ds, dz = affine
         mu_affine = jnp.sum((s + alpha * ds) * (z + alpha * dz)) / max(m, 1)
         centring = jnp.where(mu > 0, mu_affine / jnp.where(mu > 0, mu, 1.0), 0.0) ** 3
-        dx, ds, dz = newton(-s * z - ds * dz + centring * mu)
-        alpha = _STEP_TO_BOUNDARY * jnp.minimum(_max_step(s, ds), _max_step(z, dz))
+        r_complementarity = -s * z - ds * dz + centring * mu
+        direction = newton(r_complementarity)
+        alpha = step_length(direction)
+        target = centring * mu
+
+        def correct(carry):
+            # Gondzio's corrector: the products s⊙z at a longer trial step, pushed back into
+            # [β, 1/β] · σμ, give a second-order term whose step reuses the factorisation.
+            k, direction, r_complementarity, alpha, _ = carry
+            _, ds, dz = direction
+            trial = jnp.minimum(1.0, _CORRECTOR_GROWTH * alpha + _CORRECTOR_REACH)
+            products = (s + trial * ds) * (z + trial * dz)
+            low, high = _CORRECTOR_BAND * target, target / _CORRECTOR_BAND
+            shift = jnp.where(
+                products < low,
+                low - products,
+                jnp.where(products > high, jnp.maximum(high - products, -high), 0.0),
+            )
+            corrected = newton(r_complementarity + shift)
+            longer = step_length(corrected)
+            better = longer >= alpha + _CORRECTOR_GAIN * (trial - alpha)
+            keep = lambda new, old: jnp.where(better, new, old)  # noqa: E731
+            return (
+                k + 1,
+                jax.tree.map(keep, corrected, direction),
+                keep(r_complementarity + shift, r_complementarity),
+                keep(longer, alpha),
+                better,
+            )
+
+        _, (dx, ds, dz), _, alpha, _ = jax.lax.while_loop(
+            lambda carry: (carry[0] < correctors) & carry[4] & (carry[3] < 1.0),
+            correct,
+            (0, direction, r_complementarity, alpha, jnp.ones((), bool)),
+        )
+        alpha = _STEP_TO_BOUNDARY * alpha
         x = state.x + alpha * dx
         s = s + alpha * ds
         z = z + alpha * dz

@@ -167,3 +167,23 @@ def test_structured_products_give_the_dense_solution():
     assert structured.status == QPStatus.SOLVED
     assert int(structured.iterations) == int(dense.iterations)
     np.testing.assert_allclose(structured.x, dense.x, rtol=1e-10, atol=1e-12)
+
+
+def test_centrality_correctors_shorten_the_solve():
+    # Many constraints, a tenth of them active at the solution (as in a fitting step): with
+    # Gondzio's correctors (the default) and with Mehrotra's predictor–corrector alone, the
+    # solution is Clarabel's, and the correctors take fewer iterations.
+    rng = np.random.default_rng(0)
+    n, k, m = 40, 60, 400
+    A, b, G = rng.normal(size=(k, n)), rng.normal(size=k), rng.normal(size=(m, n))
+    h = G @ rng.normal(size=n) - rng.exponential(size=m)  # feasible: that point satisfies all
+    P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
+    x_ref, z_ref, _ = _clarabel(A, b, G, h)
+    assert np.sum(z_ref > 1e-6) >= 30
+    plain = jax.jit(partial(inequality_qp, correctors=0))(P, q, G, h)
+    corrected = solve_qp(P, q, G, h)
+    for result in (plain, corrected):
+        assert int(result.status) == QPStatus.SOLVED
+        np.testing.assert_allclose(result.x, x_ref, rtol=RTOL_X, atol=RTOL_X)
+        np.testing.assert_allclose(result.multipliers, z_ref, rtol=RTOL_X, atol=1e-6)
+    assert int(corrected.iterations) < int(plain.iterations)

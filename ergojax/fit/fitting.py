@@ -42,9 +42,12 @@ instead of K · (3V)²). The interior-point iterations apply the non-penetration
 Each sample's closest fine vertex and the fine vertices' planes come from one host search
 with k-d trees (`_host_search`: ≈ 12 ms a linearisation on the benchmark, where the patch-box
 search of `grouped_closest_vertices` in XLA took ≈ 18 ms on its own). The early steps'
-interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 4–6 iterations
-instead of ≈ 12–13 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
-derivatives in ρ and σ need is compiled in but only runs where they are taken.
+interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 3–7 iterations
+instead of ≈ 10 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
+derivatives in ρ and σ need is compiled in but only runs where they are taken. Every solve
+starts from its linearisation point (`inequality_qp`'s ``x_start``): the step is short near
+convergence, and the start needs no factorisation (56 iterations a benchmark fit instead of
+66 from Mehrotra's start).
 """
 
 import dataclasses
@@ -970,6 +973,7 @@ def _step(
         h,
         tol=tol,
         max_iterations=settings.qp_iterations,
+        x_start=X.T.reshape(-1),
         weighted_gram=gram,
         products=(times, transpose_times),
         largest_entry=_largest_constraint_entry(problem, lin),

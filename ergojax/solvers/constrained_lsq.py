@@ -95,6 +95,7 @@ def inequality_qp(
     tol: float | Float[ArrayLike, ""] = 1e-9,
     max_iterations: int = 60,
     correctors: int = 3,
+    x_start: Float[ArrayLike, " n"] | None = None,
     weighted_gram: Callable[[Float[Array, " m"], Float[Array, "n n"]], Float[Array, "n n"]]
     | None = None,
     products: tuple[Callable[[Float[Array, " n"]], Float[Array, " m"]], Callable] | None = None,
@@ -119,6 +120,12 @@ def inequality_qp(
             predictor–corrector alone). Each costs a solve with the iteration's factorisation
             and is kept only where it lengthens the step enough: on the QPs of a surface fit,
             3 took 27 % fewer iterations than none, at about a tenth of an iteration each.
+        x_start: where the start's slacks ``G x − h`` and multipliers are taken, in place of
+            Mehrotra's penalty solution (which costs a factorisation); e.g. the iterate a
+            loop linearised the problem at (at least one iteration is then taken, so the
+            result is never the start itself). The solution does not depend on it. On the
+            surface fit's QPs, starting at the linearisation point took 62 iterations instead
+            of 74 (16 % fewer), besides the factorisation saved per solve.
         weighted_gram: ``(d, M) ↦ M + Gᵀ diag(d) G`` [n, n] computed from the structure of
             ``G`` (the cost of every iteration; e.g. rows that are Kronecker products of sparse
             stencils); default the dense product, m n² per iteration. ``M`` is ``P`` (given so
@@ -172,8 +179,12 @@ def inequality_qp(
     if largest_entry is None:
         largest_entry = jnp.max(jnp.abs(G0), initial=0.0)
     scale_G = 1.0 + jax.lax.stop_gradient(largest_entry)
+    if x_start is not None:
+        x_start = jax.lax.stop_gradient(jnp.asarray(x_start, q0.dtype))
+        if x_start.shape != q0.shape:
+            raise ShapeError(f"x_start must be [{q0.shape[0]}]; got {x_start.shape}.")
     state = _interior_point(
-        P0, q0, h0, products, scale_G, tol, max_iterations, correctors, newton_matrix
+        P0, q0, h0, products, scale_G, tol, max_iterations, correctors, newton_matrix, x_start
     )
     x = _implicit_solution(P, q, G, h, state.x, state.z, state.s)
     slack = G @ x - h
@@ -270,16 +281,23 @@ def _max_step(v: Float[Array, " m"], dv: Float[Array, " m"]) -> Float[Array, ""]
     return jnp.minimum(1.0, jnp.min(ratios, initial=jnp.inf))
 
 
-def _initial_point(P, q, h, products, newton_matrix):
+def _initial_point(P, q, h, products, newton_matrix, x_start):
     """Mehrotra's start (Nocedal & Wright 2006, sec. 14.2, for the pairs s, z): the penalty
-    solution, its slacks and multipliers shifted into the positive orthant, then balanced.
+    solution (or ``x_start``), its slacks and multipliers shifted into the positive orthant,
+    then balanced.
+
+    From ``x_start`` the multipliers are the negated slacks too: shifted, they are largest
+    on the rows nearest to (or beyond) their bound, the likely active ones.
 
     The balancing shift ½ sᵀz / Σz (½ sᵀz / Σs) sizes the start by the problem's own
     complementarity, whatever the units of s and z (a shift by 1 put slacks in metres a
     metre from their constraints: ≈ 20 % more iterations in the surface fit).
     """
     G_times, G_transpose_times = products
-    x = cho_solve(_upper_cholesky(newton_matrix(jnp.ones_like(h))), G_transpose_times(h) - q)
+    if x_start is None:
+        x = cho_solve(_upper_cholesky(newton_matrix(jnp.ones_like(h))), G_transpose_times(h) - q)
+    else:
+        x = x_start
     s = G_times(x) - h
     z = -s
     s = s + jnp.maximum(-1.5 * jnp.min(s, initial=0.0), 0.0)
@@ -297,7 +315,7 @@ def _initial_point(P, q, h, products, newton_matrix):
 
 
 def _interior_point(
-    P, q, h, products, scale_G, tol, max_iterations: int, correctors: int, newton_matrix
+    P, q, h, products, scale_G, tol, max_iterations: int, correctors: int, newton_matrix, x_start
 ) -> _State:
     m = h.shape[0]
     G_times, G_transpose_times = products
@@ -413,13 +431,16 @@ def _interior_point(
             (new.iteration, status.astype(state.status.dtype)),
         )
 
-    x, s, z = _initial_point(P, q, h, products, newton_matrix)
+    x, s, z = _initial_point(P, q, h, products, newton_matrix, x_start)
     start = point(x, s, z, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
-    start = eqx.tree_at(
-        lambda st: st.status,
-        start,
-        jnp.where(converged(start), QPStatus.SOLVED, -1).astype(jnp.int32),
-    )
+    if x_start is None:
+        start = eqx.tree_at(
+            lambda st: st.status,
+            start,
+            jnp.where(converged(start), QPStatus.SOLVED, -1).astype(jnp.int32),
+        )
+    # else at least one iteration: a loop's iterate that already meets a loose tol would
+    # come back as its own solution, a zero step.
     return jax.lax.while_loop(lambda st: st.status < 0, step, start)
 
 

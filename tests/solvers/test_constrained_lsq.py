@@ -136,6 +136,8 @@ def test_bad_shapes_raise():
         constrained_lsq(A, b[:-1], G, h)
     with pytest.raises(ShapeError, match="dtype"):
         inequality_qp(jnp.eye(2), jnp.zeros(2), jnp.eye(2, dtype=jnp.float32), jnp.zeros(2))
+    with pytest.raises(ShapeError, match="x_start"):
+        inequality_qp(jnp.eye(2), jnp.zeros(2), jnp.eye(2), jnp.zeros(2), x_start=jnp.zeros(3))
 
 
 def test_structured_products_give_the_dense_solution():
@@ -187,3 +189,24 @@ def test_centrality_correctors_shorten_the_solve():
         np.testing.assert_allclose(result.x, x_ref, rtol=RTOL_X, atol=RTOL_X)
         np.testing.assert_allclose(result.multipliers, z_ref, rtol=RTOL_X, atol=1e-6)
     assert int(corrected.iterations) < int(plain.iterations)
+
+
+def test_start_point_changes_the_path_not_the_solution():
+    # `x_start` replaces the penalty solution of Mehrotra's start: from near the solution
+    # (as a loop's linearisation point is) the solve is shorter than the cold start; from
+    # anywhere it reaches Clarabel's solution.
+    rng = np.random.default_rng(0)
+    n, k, m = 40, 60, 400
+    A, b, G = rng.normal(size=(k, n)), rng.normal(size=k), rng.normal(size=(m, n))
+    h = G @ rng.normal(size=n) - rng.exponential(size=m)
+    P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
+    x_ref, z_ref, _ = _clarabel(A, b, G, h)
+    cold = solve_qp(P, q, G, h)
+    near = solve_qp(P, q, G, h, x_start=x_ref + 1e-2 * rng.normal(size=n))
+    far = solve_qp(P, q, G, h, x_start=10.0 * rng.normal(size=n))
+    for result in (cold, near, far):
+        assert int(result.status) == QPStatus.SOLVED
+        np.testing.assert_allclose(result.x, x_ref, rtol=RTOL_X, atol=RTOL_X)
+        # An inactive row's multiplier is ≈ gap / slack: ~1e-6 at tol's gap on a row 8 mm off.
+        np.testing.assert_allclose(result.multipliers, z_ref, rtol=RTOL_X, atol=1e-5)
+    assert int(near.iterations) < int(cold.iterations)

@@ -379,7 +379,7 @@ def _interior_point(
 
         def correct(carry):
             # Gondzio's corrector: the products s⊙z at a longer trial step, pushed back into
-            # [β, 1/β] · σμ, give a second-order term whose step reuses the factorisation.
+            # [band, 1/band] · σμ, give a second-order term whose step reuses the factorisation.
             k, direction, r_complementarity, alpha, _ = carry
             _, ds, dz = direction
             trial = jnp.minimum(1.0, _CORRECTOR_GROWTH * alpha + _CORRECTOR_REACH)

@@ -875,7 +875,11 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     sorted here, as XLA's float64 `top_k` on CPU is a full comparator sort (≈ 1.5 ms).
     Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. (Queries on both cores,
     ``workers=-1``, made the benchmark's fit 7 % slower at the median on the loaded 2-core
-    machine.)
+    machine. A search in XLA warm-started from the last linearisation's answers, by descent
+    over the fine mesh's and the body's vertex rings, is neither exact nor cheaper: between
+    linearisations the fine vertices move 0.3–12 cm (median), the samples lie 7–14 cm off
+    the surface, and the descent ended at a farther vertex for 14–304 of the benchmark's 3579
+    samples, after 7–42 steps of 0.25 ms against ≈ 4.5 ms for the whole host query.)
     """
 
     def search(*arrays):

@@ -52,6 +52,7 @@ convergence, and the start needs no factorisation (56 iterations a benchmark fit
 
 import dataclasses
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache, partial
 
 import equinox as eqx
@@ -78,6 +79,9 @@ CONTACT_BAND = 0.1  # metres
 #: re-associated constraint of eq. 3.1 still holds (one plane leaves mm-deep violations in
 #: the creases of a body, where neighbouring sample planes disagree).
 NEIGHBOUR_PLANES = 4
+#: The host search's second thread: the samples' query runs beside the body queries (cKDTree
+#: releases the GIL), while XLA waits for the callback.
+_SEARCH_THREAD = ThreadPoolExecutor(1, thread_name_prefix="ergojax-fit-search")
 
 
 class PatchStencils(eqx.Module):
@@ -873,30 +877,39 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     increasing order (constraint generation: a candidate left out has slack to spare at X and
     is back in as soon as a step uses it up; the loop only stops once every candidate holds);
     sorted here, as XLA's float64 `top_k` on CPU is a full comparator sort (≈ 1.5 ms).
-    Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. (Queries on both cores,
-    ``workers=-1``, made the benchmark's fit 7 % slower at the median on the loaded 2-core
-    machine. A search in XLA warm-started from the last linearisation's answers, by descent
-    over the fine mesh's and the body's vertex rings, is neither exact nor cheaper: between
-    linearisations the fine vertices move 0.3–12 cm (median), the samples lie 7–14 cm off
-    the surface, and the descent ended at a farther vertex for 14–304 of the benchmark's 3579
-    samples, after 7–42 steps of 0.25 ms against ≈ 4.5 ms for the whole host query.)
+    Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. The samples' query runs on
+    a second thread beside the body queries (1–9 % off the benchmark's fit, three alternated
+    pairs on the 2-core machine). (Splitting each query over both cores, ``workers=-1``, made
+    the benchmark's fit 7 % slower at the median on the loaded 2-core machine. A search in
+    XLA warm-started from the last linearisation's answers, by descent over the fine mesh's
+    and the body's vertex rings, is neither exact nor cheaper: between linearisations the
+    fine vertices move 0.3–12 cm (median), the samples lie 7–14 cm off the surface, and the
+    descent ended at a farther vertex for 14–304 of the benchmark's 3579 samples, after 7–42
+    steps of 0.25 ms against ≈ 4.5 ms for the whole host query.)
     """
 
     def search(*arrays):
         # The callback receives jax.Arrays: as NumPy, the loop below dispatches no XLA ops
         # (each would compile once and cost a dispatch every call).
         fine, samples, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
-        tree = cKDTree(fine, leafsize=64, balanced_tree=False, compact_nodes=False)
-        closest = tree.query(samples)[1].astype(np.int32)
+
+        def closest_fine():
+            tree = cKDTree(fine, leafsize=64, balanced_tree=False, compact_nodes=False)
+            return tree.query(samples)[1].astype(np.int32)
+
+        pending = _SEARCH_THREAD.submit(closest_fine)
+        bodies = {}
+        for body in np.unique(owner):
+            mine = np.flatnonzero(owner == body)
+            count = min(NEIGHBOUR_PLANES, mine.size)
+            bodies[body] = mine, count, _body_tree(points[mine].tobytes()).query(fine, k=count)
+        closest = pending.result()
         n_fine = fine.shape[0]
         every = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
         nearest_value, plane_value = np.full((2, n_fine), np.inf)
         plane_offsets = np.sum(points * normals, axis=1) - margin  # (v − v̂)·n̂ + margin = v·n̂ − this
-        for body in np.unique(owner):
-            mine = np.flatnonzero(owner == body)
-            count = min(NEIGHBOUR_PLANES, mine.size)
-            distance, index = _body_tree(points[mine].tobytes()).query(fine, k=count)
+        for body, (mine, count, (distance, index)) in bodies.items():
             index = mine[index.reshape(n_fine, count)]
             value = np.einsum("fc,fkc->fk", fine, normals[index]) - plane_offsets[index]
             candidate = distance.reshape(n_fine, count)[:, 0] <= CONTACT_BAND

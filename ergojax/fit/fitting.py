@@ -40,8 +40,9 @@ extraordinary vertices): `PatchStencils` sums them patch by patch (V · 16² · 
 instead of K · (3V)²). The interior-point iterations apply the non-penetration rows
 ``n̂ ⊗ S̄_f`` patch by patch too (`_constraint_operators`), not as a dense [M, 3V] matrix.
 Each sample's closest fine vertex and the fine vertices' planes come from one host search
-with k-d trees (`_host_search`: ≈ 12 ms a linearisation on the benchmark, where the patch-box
-search of `grouped_closest_vertices` in XLA took ≈ 18 ms on its own). The early steps'
+with k-d trees (`_host_search`: 13–22 ms a linearisation on the benchmark, about a third of
+the fit; the samples' query is ≈ 4 ms of it, where the patch-box search of
+`grouped_closest_vertices` in XLA took ≈ 18 ms). The early steps'
 interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 3–7 iterations
 instead of ≈ 10 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
 derivatives in ρ and σ need is compiled in but only runs where they are taken. Every solve

@@ -50,7 +50,12 @@ averages 0.32: on seed 1, λ = 3 gives full −19.7 % and ``loss_scale_quantile=
 the sample weighting adds nothing measurable on top of the candidates' L_E. With the sampler's
 checks on, every variant's samples are 36-46 % below the data; loss-only with the candidates is
 then below the baseline on every seed (0.870 / 0.935 / 0.884 against 0.876 / 0.989 / 0.966) and the
-lowest on average, though not on seed 0 (eq. 5.10's full 0.852, weight-only 0.862).
+lowest on average, though not on seed 0 (eq. 5.10's full 0.852, weight-only 0.862). Neither a
+larger λ nor longer training puts full first: at λ = 3 full is −15.9 / −19.7 / −15.2 % without
+the checks (0.938 and 0.961 with them on seeds 0 and 2, category KL up to 0.094), and trained
+for 30 epochs instead of 12 (seed 0) the variants rank loss-only −27.8 %, full −25.1 %,
+weight-only −20.7 %, baseline −5.9 % without the checks and 0.737, 0.764, 0.768, 0.779 with
+them: every model improves with training, in the same order.
 """
 
 import dataclasses

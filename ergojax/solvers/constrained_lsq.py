@@ -383,12 +383,12 @@ def _interior_point(
             k, direction, r_complementarity, alpha, _ = carry
             _, ds, dz = direction
             trial = jnp.minimum(1.0, _CORRECTOR_GROWTH * alpha + _CORRECTOR_REACH)
-            products = (s + trial * ds) * (z + trial * dz)
+            pairs = (s + trial * ds) * (z + trial * dz)  # the products s_i z_i at that step
             low, high = _CORRECTOR_BAND * target, target / _CORRECTOR_BAND
             shift = jnp.where(
-                products < low,
-                low - products,
-                jnp.where(products > high, jnp.maximum(high - products, -high), 0.0),
+                pairs < low,
+                low - pairs,
+                jnp.where(pairs > high, jnp.maximum(high - pairs, -high), 0.0),
             )
             corrected = newton(r_complementarity + shift)
             longer = step_length(corrected)

@@ -1,6 +1,6 @@
 """The interior-point constrained least-squares solver against Clarabel, closed forms and FD."""
 
-from functools import partial
+from functools import cache, partial
 
 import cvxpy as cp
 import jax
@@ -171,17 +171,23 @@ def test_structured_products_give_the_dense_solution():
     np.testing.assert_allclose(structured.x, dense.x, rtol=1e-10, atol=1e-12)
 
 
-def test_centrality_correctors_shorten_the_solve():
-    # Many constraints, a tenth of them active at the solution (as in a fitting step): with
-    # Gondzio's correctors (the default) and with Mehrotra's predictor–corrector alone, the
-    # solution is Clarabel's, and the correctors take fewer iterations.
+@cache
+def _many_rows_problem():
+    """A fitting step's shape: 40 unknowns, 400 rows, a tenth of them active at the solution;
+    ``(P, q, G, h)`` of ``||Ax − b||²`` and Clarabel's ``x`` and multipliers."""
     rng = np.random.default_rng(0)
     n, k, m = 40, 60, 400
     A, b, G = rng.normal(size=(k, n)), rng.normal(size=k), rng.normal(size=(m, n))
     h = G @ rng.normal(size=n) - rng.exponential(size=m)  # feasible: that point satisfies all
-    P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
     x_ref, z_ref, _ = _clarabel(A, b, G, h)
     assert np.sum(z_ref > 1e-6) >= 30
+    return 2.0 * A.T @ A, -2.0 * A.T @ b, G, h, x_ref, z_ref
+
+
+def test_centrality_correctors_shorten_the_solve():
+    # With Gondzio's correctors (the default) and with Mehrotra's predictor–corrector alone,
+    # the solution is Clarabel's, and the correctors take fewer iterations.
+    P, q, G, h, x_ref, z_ref = _many_rows_problem()
     plain = jax.jit(partial(inequality_qp, correctors=0))(P, q, G, h)
     corrected = solve_qp(P, q, G, h)
     for result in (plain, corrected):
@@ -195,18 +201,14 @@ def test_start_point_changes_the_path_not_the_solution():
     # `x_start` replaces the penalty solution of Mehrotra's start: from near the solution
     # (as a loop's linearisation point is) the solve is shorter than the cold start; from
     # anywhere it reaches Clarabel's solution.
-    rng = np.random.default_rng(0)
-    n, k, m = 40, 60, 400
-    A, b, G = rng.normal(size=(k, n)), rng.normal(size=k), rng.normal(size=(m, n))
-    h = G @ rng.normal(size=n) - rng.exponential(size=m)
-    P, q = 2.0 * A.T @ A, -2.0 * A.T @ b
-    x_ref, z_ref, _ = _clarabel(A, b, G, h)
+    P, q, G, h, x_ref, z_ref = _many_rows_problem()
+    rng = np.random.default_rng(1)
     cold = solve_qp(P, q, G, h)
-    near = solve_qp(P, q, G, h, x_start=x_ref + 1e-2 * rng.normal(size=n))
-    far = solve_qp(P, q, G, h, x_start=10.0 * rng.normal(size=n))
+    near = solve_qp(P, q, G, h, x_start=x_ref + 1e-2 * rng.normal(size=x_ref.shape))
+    far = solve_qp(P, q, G, h, x_start=10.0 * rng.normal(size=x_ref.shape))
     for result in (cold, near, far):
         assert int(result.status) == QPStatus.SOLVED
         np.testing.assert_allclose(result.x, x_ref, rtol=RTOL_X, atol=RTOL_X)
-        # An inactive row's multiplier is ≈ gap / slack: ~1e-6 at tol's gap on a row 8 mm off.
+        # An inactive row's multiplier is ≈ gap / slack, which a start far off leaves larger.
         np.testing.assert_allclose(result.multipliers, z_ref, rtol=RTOL_X, atol=1e-5)
     assert int(near.iterations) < int(cold.iterations)

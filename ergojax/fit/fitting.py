@@ -40,11 +40,11 @@ extraordinary vertices): `PatchStencils` sums them patch by patch (V · 16² · 
 instead of K · (3V)²). The interior-point iterations apply the non-penetration rows
 ``n̂ ⊗ S̄_f`` patch by patch too (`_constraint_operators`), not as a dense [M, 3V] matrix.
 Each sample's closest fine vertex and the fine vertices' planes come from one host search
-with k-d trees (`_host_search`: 13–22 ms a linearisation on the benchmark, about a third of
-the fit; the samples' query is ≈ 4 ms of it, where the patch-box search of
-`grouped_closest_vertices` in XLA took ≈ 18 ms). The early steps'
-interior-point solves stop at a loose tolerance (`FitSettings.step_tol`: ≈ 3–7 iterations
-instead of ≈ 10 on the benchmark), the later ones at ``qp_tol``; the exact solve that the
+with k-d trees (`_host_search`: 10–15 ms a linearisation on the benchmark, under a third
+of the fit; the samples' query, ≈ 4 ms beside the bodies', took ≈ 18 ms as the patch-box
+search of `grouped_closest_vertices` in XLA). The early steps' interior-point solves stop
+at a loose tolerance (`FitSettings.step_tol`: ≈ 3–7 iterations instead of ≈ 10 on the
+benchmark), the later ones at ``qp_tol``; the exact solve that the
 derivatives in ρ and σ need is compiled in but only runs where they are taken. Every solve
 starts from its linearisation point (`inequality_qp`'s ``x_start``): the step is short near
 convergence, and the start needs no factorisation (56 iterations a benchmark fit instead of
@@ -874,13 +874,16 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     is matched to or lies within `CONTACT_BAND` of (−1: none): the closest body point of the
     body the vertex lies deepest behind (eq. 3.1), and, of the `NEIGHBOUR_PLANES` closest
     points of every such body, the one whose plane it lies deepest behind (the row of the
-    step). The rows of the step are the K fine vertices of least slack at their plane, in
-    increasing order (constraint generation: a candidate left out has slack to spare at X and
+    step). The rows of the step are the K fine vertices of least slack at their plane, in no
+    particular order (constraint generation: a candidate left out has slack to spare at X and
     is back in as soon as a step uses it up; the loop only stops once every candidate holds);
-    sorted here, as XLA's float64 `top_k` on CPU is a full comparator sort (≈ 1.5 ms).
-    Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. The samples' query runs on
-    a second thread beside the body queries (1–9 % off the benchmark's fit, three alternated
-    pairs on the 2-core machine). (Splitting each query over both cores, ``workers=-1``, made
+    chosen here by a partition (0.02 ms; a sort took 0.46 ms, XLA's float64 `top_k` on CPU
+    ≈ 1.5 ms). Returns ``(closest [K], nearest [VV], plane [VV], rows [K])``. The samples'
+    query runs on a second thread beside the body queries (1–9 % off the benchmark's fit,
+    three alternated pairs on the 2-core machine). The body trees have leaves of 32 points
+    and are queried with the fine vertices patch by patch (``problem.patches.members``), so
+    consecutive queries walk the same nodes: the benchmark's 14 body queries took 98 ms
+    instead of 122 ms. (Splitting each query over both cores, ``workers=-1``, made
     the benchmark's fit 7 % slower at the median on the loaded 2-core machine. A search in
     XLA warm-started from the last linearisation's answers, by descent over the fine mesh's
     and the body's vertex rings, is neither exact nor cheaper: between linearisations the
@@ -892,28 +895,36 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     def search(*arrays):
         # The callback receives jax.Arrays: as NumPy, the loop below dispatches no XLA ops
         # (each would compile once and cost a dispatch every call).
-        fine, samples, sample_owner, points, normals, owner, margin = map(np.asarray, arrays)
+        fine, samples, sample_owner, points, normals, owner, margin, members = map(
+            np.asarray, arrays
+        )
 
         def closest_fine():
             tree = cKDTree(fine, leafsize=64, balanced_tree=False, compact_nodes=False)
             return tree.query(samples)[1].astype(np.int32)
 
         pending = _SEARCH_THREAD.submit(closest_fine)
+        n_fine = fine.shape[0]
+        # The fine vertices patch by patch: neighbouring queries walk the same tree nodes.
+        order = members[members < n_fine]
+        in_order = fine[order]
         bodies = {}
         for body in np.unique(owner):
             mine = np.flatnonzero(owner == body)
             count = min(NEIGHBOUR_PLANES, mine.size)
-            bodies[body] = mine, count, _body_tree(points[mine].tobytes()).query(fine, k=count)
+            found = _body_tree(points[mine].tobytes()).query(in_order, k=count)
+            distance, index = (np.empty_like(a).reshape(n_fine, count) for a in found)
+            distance[order], index[order] = (a.reshape(n_fine, count) for a in found)
+            bodies[body] = mine[index], distance[:, 0]
         closest = pending.result()
-        n_fine = fine.shape[0]
         every = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
         nearest_value, plane_value = np.full((2, n_fine), np.inf)
         plane_offsets = np.sum(points * normals, axis=1) - margin  # (v − v̂)·n̂ + margin = v·n̂ − this
-        for body, (mine, count, (distance, index)) in bodies.items():
-            index = mine[index.reshape(n_fine, count)]
-            value = np.einsum("fc,fkc->fk", fine, normals[index]) - plane_offsets[index]
-            candidate = distance.reshape(n_fine, count)[:, 0] <= CONTACT_BAND
+        for body, (index, distance) in bodies.items():
+            value = np.einsum("fc,fkc->fk", fine, np.take(normals, index, axis=0))
+            value -= plane_offsets[index]
+            candidate = distance <= CONTACT_BAND
             candidate[closest[sample_owner == body]] = True
             deepest = np.argmin(value, axis=1)
             choices = ((nearest, nearest_value, 0), (plane, plane_value, deepest))
@@ -921,7 +932,8 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
                 better = candidate & (value[every, pick] < best_value)
                 best[better] = index[every, pick][better]
                 best_value[better] = value[every, pick][better]
-        rows = np.argsort(plane_value, kind="stable")[:n_rows].astype(np.int32)
+        # The K rows of least slack, in no particular order (a partition, not a sort).
+        rows = np.argpartition(plane_value, n_rows - 1)[:n_rows].astype(np.int32)
         # Separate buffers: rows of one array would share memory with each other.
         return closest, nearest.copy(), plane.copy(), rows
 
@@ -939,6 +951,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
         problem.body_normals,
         problem.body_owner,
         problem.margin,
+        problem.patches.members,
     )
     return jax.pure_callback(search, shapes, fine, *arguments, vmap_method="sequential")
 
@@ -947,7 +960,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
 def _body_tree(points: bytes) -> cKDTree:
     """The k-d tree of a body's supported points (float64 [B, 3] as bytes), built once: the
     bodies stay fixed while the fit searches them ≈ 15 times a fit (≈ 1 ms a build)."""
-    return cKDTree(np.frombuffer(points).reshape(-1, 3))
+    return cKDTree(np.frombuffer(points).reshape(-1, 3), leafsize=32)
 
 
 def _energy(problem, X, lin: Linearisation, tau, rho, sigma) -> Float[Array, ""]:

@@ -24,7 +24,7 @@ from ergojax.fit import (
     flat_patch,
     solve_fit,
 )
-from ergojax.fit.fitting import linearise
+from ergojax.fit.fitting import CONTACT_BAND, linearise
 from ergojax.solvers import QPStatus
 
 LEVELS = 2
@@ -140,6 +140,53 @@ def test_closest_fine_vertices_match_brute_force():
         np.testing.assert_allclose(mine, distances.min(axis=1), rtol=0, atol=1e-12)
 
 
+def _two_bump_targets():
+    """Two bumps at different heights, each its own body (2 × 112 + 1 = 225 samples)."""
+    centres = (SPHERE_CENTRE + [-0.15, 0.0, 0.0], SPHERE_CENTRE + [0.15, 0.05, 0.0])
+    whole = [sphere_target(centre=c, half_width=0.1) for c in centres]
+    return [
+        FitTarget(t.vertices, t.normals, t.importance, t.support.at[keep:].set(False))
+        for t, keep in zip(whole, (113, 112), strict=True)
+    ]
+
+
+def test_planes_and_rows_match_brute_force():
+    # Every fine vertex's planes against all distances to every body's points: for each body it
+    # is matched to or lies within CONTACT_BAND of, the value (v − p)·n + margin at the body's
+    # closest point (clearance, of the body it lies deepest behind) and the least over its 4
+    # closest points (slack); the rows are the fine vertices of least slack.
+    V, Q = flat_patch(6, 6, width=0.4, depth=0.3)  # most fine vertices within the band
+    problem = fit_problem(V, Q, _two_bump_targets(), levels=LEVELS, margin=0.01)
+    search = jax.jit(linearise)
+    points, normals, owner = (
+        np.asarray(a) for a in (problem.body_points, problem.body_normals, problem.body_owner)
+    )
+    rng = np.random.default_rng(1)
+    for scale in (0.0, 0.03):
+        X = np.asarray(problem.initial) + [0.0, 0.2, 0.0]
+        X = X + scale * rng.standard_normal(X.shape)
+        lin = search(problem, X)
+        fine = np.asarray(problem.subdivision @ X)
+        closest = np.asarray(lin.closest)
+        clearance, slack = np.full((2, len(fine)), np.inf)
+        for body in np.unique(owner):
+            P, N = points[owner == body], normals[owner == body]
+            distances = np.linalg.norm(fine[:, None] - P[None], axis=2)
+            four = np.argsort(distances, axis=1)[:, :4]
+            value = np.sum((fine[:, None] - P[four]) * N[four], axis=2) + float(problem.margin)
+            candidate = distances.min(axis=1) <= CONTACT_BAND
+            candidate[closest[np.asarray(problem.owner) == body]] = True
+            deeper = candidate & (value[:, 0] < clearance)
+            clearance[deeper] = value[deeper, 0]
+            slack = np.where(candidate, np.minimum(slack, value.min(axis=1)), slack)
+        np.testing.assert_allclose(lin.clearance, clearance, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(lin.slack, slack, rtol=0, atol=1e-12)
+        rows = np.asarray(lin.rows)
+        assert len(np.unique(rows)) == len(rows) == len(closest)
+        assert np.isfinite(slack).sum() > len(rows)  # the K of least slack are a real choice
+        np.testing.assert_array_equal(np.sort(rows), np.sort(np.argsort(slack)[: len(rows)]))
+
+
 def test_energy_never_increases_and_falls(sphere_fit):
     energy = np.asarray(sphere_fit.energy)
     assert len(energy) >= 3
@@ -219,14 +266,8 @@ def test_larger_sigma_gives_a_smoother_surface(sphere_fit):
 
 
 def test_two_bodies_are_both_supported():
-    # Two bumps at different heights, each its own body; 2 × 112 + 1 = 225 samples keeps the
-    # compiled loop of the single-target tests.
-    centres = (SPHERE_CENTRE + [-0.15, 0.0, 0.0], SPHERE_CENTRE + [0.15, 0.05, 0.0])
-    whole = [sphere_target(centre=c, half_width=0.1) for c in centres]
-    targets = [
-        FitTarget(t.vertices, t.normals, t.importance, t.support.at[keep:].set(False))
-        for t, keep in zip(whole, (113, 112), strict=True)
-    ]
+    # 225 samples keep the compiled loop of the single-target tests.
+    targets = _two_bump_targets()
     result = fit(targets)
     fine = np.asarray(result.fine_vertices)
     for target in targets:

@@ -323,11 +323,11 @@ def _interior_point(
     scale_h = 1.0 + jnp.max(jnp.abs(h), initial=0.0)
 
     # The products with G are the cost of an iteration besides the factorisation: the
-    # residuals are computed once per iterate and kept in the state (two more go into each
-    # Newton solve).
-    def point(x, s, z, iteration, status):
+    # residuals are kept in the state (two more products go into each Newton solve). The
+    # primal one is linear in the step: a step α along a Newton direction, whose ds is
+    # G dx + r_primal, scales it by 1 − α, so only the start computes G x.
+    def point(x, s, z, r_primal, iteration, status):
         r_dual = P @ x + q - G_transpose_times(z)
-        r_primal = G_times(x) - s - h
         return _State(x, s, z, r_dual, r_primal, iteration, status)
 
     def converged(state):
@@ -413,7 +413,7 @@ def _interior_point(
         z = z + alpha * dz
         # Round-off can push s or z to 0 once the tolerance is below what float allows.
         finite = jnp.isfinite(x).all() & (s > 0).all() & (z > 0).all() & jnp.isfinite(s * z).all()
-        new = point(x, s, z, state.iteration + 1, state.status)
+        new = point(x, s, z, (1 - alpha) * r_primal, state.iteration + 1, state.status)
         status = jnp.where(
             ~finite,
             QPStatus.NUMERICAL_ERROR,
@@ -432,7 +432,9 @@ def _interior_point(
         )
 
     x, s, z = _initial_point(P, q, h, products, newton_matrix, x_start)
-    start = point(x, s, z, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
+    start = point(
+        x, s, z, G_times(x) - s - h, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32)
+    )
     if x_start is None:
         start = eqx.tree_at(
             lambda st: st.status,

@@ -882,8 +882,9 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     query runs on a second thread beside the body queries (1–9 % off the benchmark's fit,
     three alternated pairs on the 2-core machine). The body trees have leaves of 32 points
     and are queried with the fine vertices patch by patch (``problem.patches.members``), so
-    consecutive queries walk the same nodes: the benchmark's 14 body queries took 98 ms
-    instead of 122 ms. (Splitting each query over both cores, ``workers=-1``, made
+    consecutive queries walk the same nodes, and first only within `CONTACT_BAND` (the tree
+    prunes the rest; the vertices matched beyond it are queried again): the benchmark's 14
+    body queries took 86 ms instead of 122 ms. (Splitting each query over both cores, ``workers=-1``, made
     the benchmark's fit 7 % slower at the median on the loaded 2-core machine. A search in
     XLA warm-started from the last linearisation's answers, by descent over the fine mesh's
     and the body's vertex rings, is neither exact nor cheaper: between linearisations the
@@ -912,11 +913,24 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
         for body in np.unique(owner):
             mine = np.flatnonzero(owner == body)
             count = min(NEIGHBOUR_PLANES, mine.size)
-            found = _body_tree(points[mine].tobytes()).query(in_order, k=count)
+            tree = _body_tree(points[mine].tobytes())
+            # Within the band first (the search prunes the rest); below, the vertices matched
+            # to the body beyond it, and those with fewer than `count` points within it.
+            found = tree.query(in_order, k=count, distance_upper_bound=CONTACT_BAND)
             distance, index = (np.empty_like(a).reshape(n_fine, count) for a in found)
             distance[order], index[order] = (a.reshape(n_fine, count) for a in found)
-            bodies[body] = mine[index], distance[:, 0]
+            bodies[body] = mine, count, tree, distance, index
         closest = pending.result()
+        for body, (mine, count, tree, distance, index) in bodies.items():
+            partial = np.isinf(distance[:, -1])
+            matched = np.zeros(n_fine, bool)
+            matched[closest[sample_owner == body]] = True
+            redo = np.flatnonzero(partial & (matched | np.isfinite(distance[:, 0])))
+            if redo.size:
+                found = tree.query(fine[redo], k=count)
+                distance[redo], index[redo] = (a.reshape(redo.size, count) for a in found)
+            index[np.isinf(distance)] = 0  # no point within the band: never a candidate
+            bodies[body] = mine[index], distance[:, 0]
         every = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
         nearest_value, plane_value = np.full((2, n_fine), np.inf)

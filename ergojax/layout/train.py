@@ -43,9 +43,10 @@ cross-entropy's at λ = 1 (8 candidates, 16 tokens per layout), and it moves pro
 token's likely values however far apart they are. Measured with ``experiments/layout_ablation.py``
 (``small`` preset, 12 epochs, 4000 synthetic bedrooms at flaw rate 0.5, seeds 0, 1 and 2; samples
 without the sampler's checks; mean E against the data's, per seed): baseline −2.5 / +3.6 / +4.5 %,
-weight-only −13.6 / −7.6 / −10.5 %; with eq. 5.10 loss-only −3.3 / +3.4 % (seeds 0, 1), i.e. no
-effect; with the candidates loss-only −19.0 / −23.4 / −18.2 % and full −19.6 / −9.0 / −15.7 %
-(category KL 0.035-0.086, the baseline's 0.044-0.067). Full trails loss-only because its β_E = E(S)
+weight-only −13.6 / −7.6 / −10.5 %; with eq. 5.10 loss-only −3.3 / +3.4 / +8.4 % and full
+−14.4 / −7.3 / −11.1 %, i.e. L_E has no effect and full is weight-only; with the candidates
+loss-only −19.0 / −23.4 / −18.2 % and full −19.6 / −9.0 / −15.7 % (category KL 0.035-0.086, the
+baseline's 0.044-0.067). Full trails loss-only because its β_E = E(S)
 averages 0.32: on seed 1, λ = 3 gives full −19.7 % and ``loss_scale_quantile=0.95`` −18.3 %, so
 the sample weighting adds nothing measurable on top of the candidates' L_E. With the sampler's
 checks on, every variant's samples are 36-46 % below the data; loss-only with the candidates is
@@ -55,7 +56,10 @@ larger λ nor longer training puts full first: at λ = 3 full is −15.9 / −19
 the checks (0.938 and 0.961 with them on seeds 0 and 2, category KL up to 0.094), and trained
 for 30 epochs instead of 12 (seed 0) the variants rank loss-only −27.8 %, full −25.1 %,
 weight-only −20.7 %, baseline −5.9 % without the checks and 0.737, 0.764, 0.768, 0.779 with
-them: every model improves with training, in the same order.
+them: every model improves with training, in the same order. Fewer flawed layouts widen the gap:
+at flaw rate 0.2 (data E 0.912, seed 0) loss-only is −14.5 % and full +3.3 % (with the checks
+−28.0 and −21.0 %). Full's β_E puts L_E on the bad layouts, and there each token but the flawed
+object's hardly moves a softmax-normalised cost, so its candidates all score alike.
 """
 
 import dataclasses

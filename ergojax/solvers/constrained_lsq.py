@@ -38,6 +38,9 @@ _CORRECTOR_GROWTH = 1.5
 _CORRECTOR_REACH = 0.1
 _CORRECTOR_BAND = 0.3
 _CORRECTOR_GAIN = 0.1
+# The derivative holds a row as an equality where its barrier weight z/s exceeds this (its
+# slack then moves 1e-6 as much as its multiplier); the other rows keep their barrier curvature.
+_HARD_ROW = 1e6
 
 
 class QPStatus(enum.IntEnum):
@@ -457,13 +460,19 @@ def _implicit_solution(P, q, G, h, x, z, s):
 def _implicit_solution_jvp(primals, tangents):
     """Differentiates the KKT conditions ``Px + q − Gᵀz = 0``, ``z ⊙ (Gx − h) = 0``.
 
-    With the active rows A of the final iterate (z > s) the tangent solves the equality-
-    constrained problem ``P̃ dx − G_Aᵀ dz_A = r``, ``G_A dx = dh_A − dG_A x`` where
-    ``r = −dP x − dq + dGᵀz`` and ``P̃ = P + G_Iᵀ diag(z/s) G_I`` keeps the (vanishing)
-    barrier curvature of the inactive rows I. It is solved through the Schur complement of
-    ``P̂ = P̃ + ρ G_AᵀG_A`` (an augmented Lagrangian term, which leaves the solution unchanged
-    and makes P̂ definite when ``[P; G_A]`` has full column rank), not through
-    ``P + Gᵀ diag(z/s) G``, whose huge active entries would cost ~1e-5 relative accuracy.
+    The returned point solves the KKT conditions with the products ``z_i s_i`` of its last
+    iterate, whose tangent gives every row the barrier curvature ``z/s``. With the rows A of
+    ``z > _HARD_ROW · s`` held as equalities (their curvature is numerically infinite) the
+    tangent solves ``P̃ dx − G_Aᵀ dz_A = r``, ``G_A dx = dh_A − dG_A x`` where
+    ``r = −dP x − dq + dGᵀz`` and ``P̃ = P + G_Iᵀ diag(z/s) G_I`` keeps the barrier curvature
+    of the other rows I: of the inactive ones (vanishing) and of weakly active ones, whose
+    z and s are both small at the tolerance (with ``z > s`` as the split, one such row of the
+    surface fit, z = 1.8e-5 and s = 7.9e-7 at tol 1e-10, put the derivative 0.15 % away from
+    the central differences of the solve, against 4e-5 now). It is solved through the Schur
+    complement of ``P̂ = P̃ + ρ G_AᵀG_A`` (an augmented Lagrangian term, which leaves the
+    solution unchanged and makes P̂ definite when ``[P; G_A]`` has full column rank), not
+    through ``P + Gᵀ diag(z/s) G``, whose huge active entries would cost ~1e-5 relative
+    accuracy.
     At most n rows can be active at a regular solution: the n rows of largest ``z − s`` are the
     candidates, so all shapes are static. Exact under strict complementarity, like every
     active-set derivative.
@@ -471,7 +480,7 @@ def _implicit_solution_jvp(primals, tangents):
     P, q, G, h, x, z, s = primals
     dP, dq, dG, dh = tangents[:4]
     n, m = x.shape[0], z.shape[0]
-    active = z > s
+    active = z > _HARD_ROW * s
     barrier = jnp.where(active, 0.0, z / jnp.where(active, 1.0, s))
     _, candidates = jax.lax.top_k(z - s, min(n, m))
     mask = active[candidates]

@@ -42,7 +42,7 @@ SETTINGS = FitSettings(iterations=8, step_tol=1e-8)
 # The reference solves of the central differences: at qp_tol 1e-8 the interior-point method
 # stops on the central path with the weakly active rows of this symmetric target at
 # z ≈ s ≈ 2e-5, and where it stops moves with ρ — the differences were 2.5 % off the exact
-# derivative. At 1e-10 they agree with the implicit derivative to 2e-4 (ρ) and 3e-5 (σ).
+# derivative. At 1e-10 they agree with the implicit derivative to 4e-5 (ρ) and 2e-5 (σ).
 TIGHT_SETTINGS = dataclasses.replace(SETTINGS, qp_tol=1e-10, qp_iterations=100)
 
 
@@ -312,13 +312,11 @@ def test_derivatives_in_rho_and_sigma_match_central_differences():
     ) / (2 * eps)
     np.testing.assert_allclose(grad_log_sigma, central_sigma, rtol=1e-3)
     # The whole iteration moves its normals, matches and band rows with the design too: the
-    # same derivative in sign and size only: measured 5 % apart before the band rows, 18 %
-    # with them, 45 % since the balanced interior-point start, whose path ends at other band
-    # rows, and 1.9× (−1.31e-3 against −6.84e-4) since the solves start at the linearisation
-    # point with Gondzio's correctors, whose final design differs by 0.5 mm in directions
-    # E^sds hardly constrains. A known gap. The loop is piecewise smooth in σ (its matches and
-    # rows switch): the differences are taken where it is smooth (switches were measured 1e-4
-    # and 2e-3 away).
+    # same derivative in sign and size only. Measured from 5 % to 1.9× apart as the loop's path
+    # changed (its final design moves by ≈ 0.5 mm in directions E^sds hardly constrains);
+    # 9 % now (−5.01e-3 against −4.58e-3). A known gap. The loop is piecewise smooth in σ (its
+    # matches and rows switch): the differences are taken where it is smooth (switches were
+    # measured 1e-4 and 2e-3 away).
     eps_whole = 1e-5
     whole = [_weighted_sum(problem, rho, log_sigma + k * eps_whole, weights) for k in (-1, 0, 1)]
     forward, backward = whole[2] - whole[1], whole[1] - whole[0]

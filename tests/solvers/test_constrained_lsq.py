@@ -212,3 +212,21 @@ def test_start_point_changes_the_path_not_the_solution():
         # An inactive row's multiplier is ≈ gap / slack, which a start far off leaves larger.
         np.testing.assert_allclose(result.multipliers, z_ref, rtol=RTOL_X, atol=1e-5)
     assert int(near.iterations) < int(cold.iterations)
+
+
+def test_weakly_active_row_derivative_follows_the_returned_point():
+    # min ½||x − c||² s.t. x ≥ 0 with c_0 = −1e-6: row 0 is active with a multiplier of 1e-6,
+    # so at tol 1e-10 its s and z are both small and the returned x_0 = s_0 moves with c_0
+    # (s (s − c) = μ on the central path). Its derivative is the returned point's at fixed
+    # products s z, not the 0 of the exact, hard constraint (the last products move with c
+    # too: measured 2 % apart); the other rows are strictly inactive or active.
+    c = jnp.array([-1e-6, 0.3, -0.4])
+    P, G, h = jnp.eye(3), jnp.eye(3), jnp.zeros(3)
+    solve = jax.jit(lambda c: inequality_qp(P, -c, G, h, tol=1e-10).x)
+    result = inequality_qp(P, -c, G, h, tol=1e-10)
+    assert 1e-9 < result.slack[0] < result.multipliers[0] < 1e-5
+    _, tangent = jax.jvp(solve, (c,), (jnp.array([1.0, 0.0, 0.0]),))
+    eps = 1e-10
+    central = (solve(c.at[0].add(eps)) - solve(c.at[0].add(-eps))) / (2 * eps)
+    np.testing.assert_allclose(tangent, central, rtol=0.05, atol=1e-6)
+    assert 0.05 < tangent[0] < 0.95  # neither held (0) nor free (1)

@@ -250,8 +250,8 @@ class FitSettings(eqx.Module):
         loose_until: see ``step_tol`` (a relative decrease of E^sds).
         derivative_tol: tolerance of `final_solve`, the last accepted step solved again for
             the derivatives `solve_fit` returns (only computed where they are taken). Tighter
-            than ``qp_tol``: the derivative holds the rows with z > s active, and at 1e-8
-            weakly active rows can still sit at z ≈ s (derivatives then measured 3× off).
+            than ``qp_tol``: at 1e-8 weakly active rows still sit at z ≈ s, where the
+            returned point is far from the solution (derivatives were measured 3× off).
         qp_iterations: most interior-point iterations per solve.
         line_search: the line search halves a step that would penetrate or raise E^sds
             down to 2^−line_search of the solve's step; a step still unacceptable then ends
@@ -884,8 +884,9 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     and are queried with the fine vertices patch by patch (``problem.patches.members``), so
     consecutive queries walk the same nodes, and first only within `CONTACT_BAND` (the tree
     prunes the rest; the vertices matched beyond it are queried again): the benchmark's 14
-    body queries took 86 ms instead of 122 ms. (Splitting each query over both cores, ``workers=-1``, made
-    the benchmark's fit 7 % slower at the median on the loaded 2-core machine. A search in
+    body queries took 86 ms instead of 122 ms. (Splitting each query over both cores,
+    ``workers=-1``, made the benchmark's fit 7 % slower at the median on the loaded 2-core
+    machine. A search in
     XLA warm-started from the last linearisation's answers, by descent over the fine mesh's
     and the body's vertex rings, is neither exact nor cheaper: between linearisations the
     fine vertices move 0.3–12 cm (median), the samples lie 7–14 cm off the surface, and the

@@ -44,8 +44,8 @@ with k-d trees (`_host_search`: 10–15 ms a linearisation on the benchmark, und
 of the fit; the samples' query, ≈ 4 ms beside the bodies', took ≈ 18 ms as the patch-box
 search of `grouped_closest_vertices` in XLA). The early steps' interior-point solves stop
 at a loose tolerance (`FitSettings.step_tol`: ≈ 3–7 iterations instead of ≈ 10 on the
-benchmark), the later ones at ``qp_tol``; the exact solve that the
-derivatives in ρ and σ need is compiled in but only runs where they are taken. Every solve
+benchmark), the later ones at ``qp_tol``; the exact solve that the derivatives in ρ and σ
+need is compiled in but only runs where they are taken. Every solve
 starts from its linearisation point (`inequality_qp`'s ``x_start``): the step is short near
 convergence, and the start needs no factorisation (56 iterations a benchmark fit instead of
 66 from Mehrotra's start).
@@ -886,12 +886,11 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
     prunes the rest; the vertices matched beyond it are queried again): the benchmark's 14
     body queries took 86 ms instead of 122 ms. (Splitting each query over both cores,
     ``workers=-1``, made the benchmark's fit 7 % slower at the median on the loaded 2-core
-    machine. A search in
-    XLA warm-started from the last linearisation's answers, by descent over the fine mesh's
-    and the body's vertex rings, is neither exact nor cheaper: between linearisations the
-    fine vertices move 0.3–12 cm (median), the samples lie 7–14 cm off the surface, and the
-    descent ended at a farther vertex for 14–304 of the benchmark's 3579 samples, after 7–42
-    steps of 0.25 ms against ≈ 4.5 ms for the whole host query.)
+    machine. A search in XLA warm-started from the last linearisation's answers, by descent
+    over the fine mesh's and the body's vertex rings, is neither exact nor cheaper: between
+    linearisations the fine vertices move 0.3–12 cm (median), the samples lie 7–14 cm off
+    the surface, and the descent ended at a farther vertex for 14–304 of the benchmark's 3579
+    samples, after 7–42 steps of 0.25 ms against ≈ 4.5 ms for the whole host query.)
     """
 
     def search(*arrays):
@@ -910,7 +909,7 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
         # The fine vertices patch by patch: neighbouring queries walk the same tree nodes.
         order = members[members < n_fine]
         in_order = fine[order]
-        bodies = {}
+        queried = []
         for body in np.unique(owner):
             mine = np.flatnonzero(owner == body)
             count = min(NEIGHBOUR_PLANES, mine.size)
@@ -920,27 +919,22 @@ def _host_search(problem: FitProblem, fine) -> tuple[Int[Array, "..."], ...]:
             found = tree.query(in_order, k=count, distance_upper_bound=CONTACT_BAND)
             distance, index = (np.empty_like(a).reshape(n_fine, count) for a in found)
             distance[order], index[order] = (a.reshape(n_fine, count) for a in found)
-            bodies[body] = mine, count, tree, distance, index
+            queried.append((body, mine, count, tree, distance, index))
         closest = pending.result()
-        for body, (mine, count, tree, distance, index) in bodies.items():
-            partial = np.isinf(distance[:, -1])
-            matched = np.zeros(n_fine, bool)
-            matched[closest[sample_owner == body]] = True
-            redo = np.flatnonzero(partial & (matched | np.isfinite(distance[:, 0])))
-            if redo.size:
-                found = tree.query(fine[redo], k=count)
-                distance[redo], index[redo] = (a.reshape(redo.size, count) for a in found)
-            index[np.isinf(distance)] = 0  # no point within the band: never a candidate
-            bodies[body] = mine[index], distance[:, 0]
         every = np.arange(n_fine)
         nearest, plane = np.full((2, n_fine), -1, np.int32)
         nearest_value, plane_value = np.full((2, n_fine), np.inf)
         plane_offsets = np.sum(points * normals, axis=1) - margin  # (v − v̂)·n̂ + margin = v·n̂ − this
-        for body, (index, distance) in bodies.items():
+        for body, mine, count, tree, distance, index in queried:
+            candidate = distance[:, 0] <= CONTACT_BAND
+            candidate[closest[sample_owner == body]] = True
+            redo = np.flatnonzero(candidate & np.isinf(distance[:, -1]))
+            if redo.size:
+                found = tree.query(fine[redo], k=count)
+                distance[redo], index[redo] = (a.reshape(redo.size, count) for a in found)
+            index = mine[np.where(candidate[:, None], index, 0)]  # the others are never read
             value = np.einsum("fc,fkc->fk", fine, np.take(normals, index, axis=0))
             value -= plane_offsets[index]
-            candidate = distance <= CONTACT_BAND
-            candidate[closest[sample_owner == body]] = True
             deepest = np.argmin(value, axis=1)
             choices = ((nearest, nearest_value, 0), (plane, plane_value, deepest))
             for best, best_value, pick in choices:
